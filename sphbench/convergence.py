@@ -9,6 +9,7 @@ import numpy as np
 
 from sphbench.cases import Case, load_case
 from sphbench.metrics import fit_convergence
+from sphbench.processes import end_with_parent
 
 
 def _run_one(case_path: str, dim: int, resolution: int, threads: int, overrides: dict,
@@ -38,7 +39,8 @@ def converge(case: Case, dim: int, resolutions: list[int] | None = None, jobs: i
     threads = 1 if jobs > 1 else threads
     args = [(str(case.path), dim, r, threads, overrides) for r in resolutions]
     if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, initializer=end_with_parent,
+                                 initargs=(os.getpid(),)) as pool:
             runs = list(pool.map(_run_one, *zip(*args, strict=True)))
     else:
         runs = []

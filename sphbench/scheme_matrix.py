@@ -19,6 +19,7 @@ snapshot) under ``runs/``.
 from __future__ import annotations
 
 import json
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -27,6 +28,7 @@ import numpy as np
 
 from sphbench.cases import load_case
 from sphbench.metrics import fit_convergence
+from sphbench.processes import end_with_parent
 from sphbench.schemes import SCHEMES
 
 #: (case, dimension, metrics shown) of the matrix.
@@ -155,7 +157,8 @@ def run_matrix(out_dir: str | Path, cases: list[str] | None = None,
                  + "; ".join(stale))
     # Largest runs first, so that the pool ends with the short ones.
     order = sorted(todo, key=lambda r: -r[3] ** r[1])
-    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+    with ProcessPoolExecutor(max_workers=max(1, jobs), initializer=end_with_parent,
+                             initargs=(os.getpid(),)) as pool:
         futures = [pool.submit(_run_one, name, dim, scheme, resolution,
                                str(_run_dir(out, name, dim, scheme, resolution)))
                    for name, dim, scheme, resolution in order]

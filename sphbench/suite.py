@@ -29,6 +29,7 @@ import numpy as np
 
 from sphbench.cases import catalogue, load_case
 from sphbench.problems import family
+from sphbench.processes import end_with_parent
 
 TIERS = ("quick", "nightly")
 STATUSES = ("passed", "xfailed", "failed", "error")
@@ -162,8 +163,9 @@ def public_entry(entry: dict) -> dict:
 # --- executors -----------------------------------------------------------------
 
 
-def _worker(unit: WorkUnit, messages) -> None:
+def _worker(unit: WorkUnit, messages, parent_pid: int) -> None:
     """Body of a spawned worker process: progress and the entry go to ``messages``."""
+    end_with_parent(parent_pid)
     last = [0.0]
 
     def report(fraction):
@@ -210,7 +212,8 @@ def _run_local(units: list[WorkUnit], jobs: int, observer) -> dict[str, dict]:
         while pending or running:
             while pending and len(running) < jobs:
                 unit = pending.pop(0)
-                process = context.Process(target=_worker, args=(unit, messages), daemon=True)
+                process = context.Process(target=_worker, args=(unit, messages, os.getpid()),
+                                          daemon=True)
                 process.start()
                 running[unit.key] = (unit, process)
             try:
