@@ -65,6 +65,7 @@ core_sources = files(
   'fortran/sr_primitives.f90',
   'fortran/sr_hydro.f90',
   'fortran/sr_step.f90',
+  'fortran/threads.f90',
   'fortran/driver.f90',
   'fortran/ordering.f90',
   'fortran/api.f90',

@@ -19,6 +19,7 @@ module api
   use sph_sr_step, only: sr_recover_all
   use sph_gradients, only: field_gradient
   use sph_ordering, only: sort_morton => morton_order
+  use sph_threads, only: team_size
   use sph_softening, only: softened_shapes
   use sph_gravity_tree, only: gravity_tree_t, gravity_settings_t, gravity_stats_t, &
                               compute_gravity
@@ -27,7 +28,8 @@ module api
   private
 
   public :: configure, derivatives, step, kernel_values, support_radius
-  public :: neighbour_lists, gradient_estimate, copy_array, set_threads, max_threads
+  public :: neighbour_lists, gradient_estimate, copy_array, set_threads, max_threads, &
+            step_threads
   public :: sr_derivatives, sr_step, sr_primitives
   public :: evaluate_part, last_step_seconds, morton_order
   public :: softened_kernel, gravity_field, accrete
@@ -46,12 +48,13 @@ contains
                        reconstruction, physics, sr_dissipation, cond_signal, self_gravity, &
                        gravitational_constant, opening_angle, softening, softening_length, &
                        free_fall_factor, orbit_factor, external_potential, potential_mass, &
-                       potential_centre, schwarzschild_radius, status, message)
+                       potential_centre, schwarzschild_radius, pairs_per_thread, status, &
+                       message)
     integer(c_int), intent(in) :: ndim, kernel, h_max_iterations, formulation, physics
     integer(c_int), intent(in) :: self_gravity, softening, external_potential
     real(c_double), intent(in) :: gravitational_constant, opening_angle, softening_length
     real(c_double), intent(in) :: free_fall_factor, orbit_factor, potential_mass
-    real(c_double), intent(in) :: potential_centre(3), schwarzschild_radius
+    real(c_double), intent(in) :: potential_centre(3), schwarzschild_radius, pairs_per_thread
     integer(c_int), intent(in) :: sr_dissipation, cond_signal
     integer(c_int), intent(in) :: av_switch, cond_switch, gradient, volume, reconstruction
     real(c_double), intent(in) :: volume_exponent
@@ -103,6 +106,7 @@ contains
     opt%potential_mass = potential_mass
     opt%potential_centre = potential_centre
     opt%schwarzschild_radius = schwarzschild_radius
+    opt%pairs_per_thread = pairs_per_thread
     call driver_configure(opt, stat, message)
     status = stat
   end subroutine configure
@@ -567,6 +571,14 @@ contains
     integer(c_int), intent(in) :: nthreads
     !$ if (nthreads >= 1) call omp_set_num_threads(nthreads)
   end subroutine set_threads
+
+  !> Threads a step of `gas_count` gas particles uses under the active
+  !> options when `requested` are set (sph_threads).
+  subroutine step_threads(gas_count, requested, nthreads)
+    integer(c_int), intent(in) :: gas_count, requested
+    integer(c_int), intent(out) :: nthreads
+    nthreads = team_size(driver_options(), requested, gas_count)
+  end subroutine step_threads
 
   !> Number of OpenMP threads the core will use (1 without OpenMP).
   subroutine max_threads(nthreads)

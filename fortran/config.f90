@@ -3,7 +3,7 @@
 module sph_config
   use sph_kinds, only: dp
   use sph_errors, only: SPH_OK, SPH_ERR_INPUT, set_error
-  use sph_kernels, only: kernel_is_valid
+  use sph_kernels, only: kernel_is_valid, kernel_support
   use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
   implicit none
   private
@@ -11,6 +11,9 @@ module sph_config
   !> Equations of motion.
   integer, parameter, public :: FORM_VARIATIONAL = 1  !< grad-h, Price (2012) / seed lecture
   integer, parameter, public :: FORM_VANILLA = 2      !< symmetrised, kernel-averaged gradients
+  !> Largest neighbour number an eta may imply: beyond it a step costs
+  !> minutes for nothing (MAGMA2 uses about 300 in 3D, PHANTOM's C6 up to ~500).
+  real(dp), parameter, public :: MAX_NEIGHBOURS = 1000.0_dp
 
   !> Viscosity steering.
   integer, parameter, public :: AV_SWITCH_NONE = 0
@@ -132,9 +135,13 @@ module sph_config
     real(dp) :: potential_mass = 1.0_dp              !< M of the external potential
     real(dp) :: potential_centre(3) = 0.0_dp
     real(dp) :: schwarzschild_radius = 0.0_dp        !< r_s of Paczynski-Wiita
+    !> Least work per thread of a step, in neighbour pairs (gas particles times
+    !> the neighbours eta implies): smaller steps use fewer threads, since their
+    !> parallel regions are too short to share (0: always every thread).
+    real(dp) :: pairs_per_thread = 1.0e4_dp
   end type sph_options_t
 
-  public :: validate_options, uses_cullen_dehnen
+  public :: validate_options, uses_cullen_dehnen, implied_neighbours
 
 
 contains
@@ -158,6 +165,16 @@ contains
       call set_error(status, message, SPH_ERR_INPUT, 'unknown kernel id '//trim(value))
     else if (.not. positive(opt%eta)) then
       call bad_real('eta', opt%eta)
+    else if (implied_neighbours(opt) > MAX_NEIGHBOURS) then
+      write (value, '(es10.3)') implied_neighbours(opt)
+      call set_error(status, message, SPH_ERR_INPUT, 'eta too large: it implies about ' &
+                     //trim(adjustl(value))//' neighbours per particle, more than the ' &
+                     //'1000 allowed')
+    else if (.not. (non_negative(opt%pairs_per_thread) .and. &
+                    ieee_is_finite(opt%pairs_per_thread))) then
+      write (value, '(es12.4)') opt%pairs_per_thread
+      call set_error(status, message, SPH_ERR_INPUT, &
+                     'pairs_per_thread must be finite and >= 0, got '//trim(adjustl(value)))
     else if (.not. positive(opt%h_tolerance)) then
       call bad_real('h_tolerance', opt%h_tolerance)
     else if (opt%h_max_iterations < 1) then
@@ -352,6 +369,14 @@ contains
     end subroutine bad_real
 
   end subroutine validate_options
+
+  !> Neighbours within the kernel support of a particle on a uniform lattice:
+  !> the volume of the unit ball in ndim dimensions times (support eta)^ndim.
+  pure real(dp) function implied_neighbours(opt)
+    type(sph_options_t), intent(in) :: opt
+    real(dp), parameter :: unit_ball(3) = [2.0_dp, acos(-1.0_dp), 4.0_dp / 3.0_dp * acos(-1.0_dp)]
+    implied_neighbours = unit_ball(opt%ndim) * (kernel_support(opt%kernel) * opt%eta)**opt%ndim
+  end function implied_neighbours
 
   !> Whether the viscosity switch uses the Cullen & Dehnen (2010) shock
   !> indicator (and so needs the shear and the divergence-sign ratio R).

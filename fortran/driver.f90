@@ -9,6 +9,7 @@ module sph_driver
                       advance, evaluate_part, accrete_gas
   use sph_point_masses, only: sink_state_t, check_sinks
   use sph_sr_step, only: sr_initialise, sr_advance
+  use sph_threads, only: team_t, enter_team, leave_team
   implicit none
   private
 
@@ -59,6 +60,7 @@ contains
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     type(particle_state_t) :: s
+    type(team_t) :: team
     type(sink_state_t) :: sinks
 
     call bind_state(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
@@ -74,7 +76,9 @@ contains
     if (status /= SPH_OK) return
     call check_sinks(active_options, sinks, status, message)
     if (status /= SPH_OK) return
+    call enter_team(active_options, n, team)
     call evaluate_derivatives(active_options, s, sinks, s%v, s%u, info, status, message)
+    call leave_team(team)
 
   end subroutine driver_derivatives
 
@@ -99,6 +103,7 @@ contains
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     type(particle_state_t) :: s
+    type(team_t) :: team
     type(sink_state_t) :: sinks
 
     call bind_state(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
@@ -110,7 +115,9 @@ contains
     if (status /= SPH_OK) return
     call require_something(n, ns, status, message)
     if (status /= SPH_OK) return
+    call enter_team(active_options, n, team)
     call advance(active_options, s, sinks, dt, info, status, message)
+    call leave_team(team)
   end subroutine driver_step
 
   !> Accretion of gas onto the sinks after a step (sph_point_masses): the
@@ -176,13 +183,16 @@ contains
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     type(particle_state_t) :: s
+    type(team_t) :: team
 
     call bind_state(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
                     sound_speed, alpha, alpha_u, divv, potential, frozen, s, status, message)
     if (status /= SPH_OK) return
     call require_something(n, 0, status, message)
     if (status /= SPH_OK) return
+    call enter_team(active_options, n, team)
     call sr_initialise(active_options, s, momentum, energy, info, status, message)
+    call leave_team(team)
   end subroutine driver_sr_derivatives
 
   !> One special-relativistic leapfrog step of length dt.
@@ -202,13 +212,16 @@ contains
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     type(particle_state_t) :: s
+    type(team_t) :: team
 
     call bind_state(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
                     sound_speed, alpha, alpha_u, divv, potential, frozen, s, status, message)
     if (status /= SPH_OK) return
     call require_something(n, 0, status, message)
     if (status /= SPH_OK) return
+    call enter_team(active_options, n, team)
     call sr_advance(active_options, s, momentum, energy, dt, info, status, message)
+    call leave_team(team)
   end subroutine driver_sr_step
 
   !> A run needs gas particles or sinks (point masses alone are an N-body run).
@@ -248,6 +261,7 @@ contains
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     type(particle_state_t) :: s
+    type(team_t) :: team
 
     interactions = 0
     call bind_state(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
@@ -257,7 +271,9 @@ contains
     if (status /= SPH_OK) return
     call require_something(n, 0, status, message)
     if (status /= SPH_OK) return
+    call enter_team(active_options, n, team)
     call evaluate_part(active_options, s, part, interactions, status, message)
+    call leave_team(team)
   end subroutine driver_part
 
   subroutine bind_sinks(ns, sink_x, sink_v, sink_acc, sink_spin, sink_torque, sink_mass, &

@@ -95,6 +95,7 @@ module sphcore_setup
     real(dp) :: potential_mass = 1.0_dp
     real(dp) :: potential_centre(3) = 0.0_dp
     real(dp) :: schwarzschild_radius = 0.0_dp
+    real(dp) :: pairs_per_thread = 1.0e4_dp
     integer :: max_steps = 10000000
     integer :: log_every = 100                     !< steps between log lines (0: none)
     character(len=PATH_LEN) :: log_file = ''       !< CSV log of conserved quantities ('': none)
@@ -133,6 +134,7 @@ contains
     character(len=NAME_LEN) :: cond_signal, self_gravity, softening, external_potential
     real(dp) :: gravitational_constant, opening_angle, softening_length, free_fall_factor
     real(dp) :: orbit_factor, potential_mass, potential_centre(3), schwarzschild_radius
+    real(dp) :: pairs_per_thread
     character(len=PATH_LEN) :: log_file, snapshot_prefix
     real(dp) :: snapshot_interval
     logical :: restart
@@ -144,7 +146,7 @@ contains
       reorder_every, &
       sr_dissipation, cond_signal, self_gravity, gravitational_constant, opening_angle, &
       softening, softening_length, free_fall_factor, orbit_factor, external_potential, &
-      potential_mass, potential_centre, schwarzschild_radius
+      potential_mass, potential_centre, schwarzschild_radius, pairs_per_thread
     character(len=512) :: iomsg
     integer :: unit, ios
 
@@ -193,6 +195,7 @@ contains
     potential_mass = p%potential_mass
     potential_centre = p%potential_centre
     schwarzschild_radius = p%schwarzschild_radius
+    pairs_per_thread = p%pairs_per_thread
     max_steps = p%max_steps
     log_every = p%log_every
     log_file = p%log_file
@@ -262,6 +265,7 @@ contains
     p%potential_mass = potential_mass
     p%potential_centre = potential_centre
     p%schwarzschild_radius = schwarzschild_radius
+    p%pairs_per_thread = pairs_per_thread
     p%max_steps = max_steps
     p%log_every = log_every
     p%log_file = adjustl(log_file)
@@ -370,7 +374,7 @@ contains
 
     logical function is_key(name)
       character(len=*), intent(in) :: name
-      character(len=24), parameter :: keys(51) = [character(len=24) :: &
+      character(len=24), parameter :: keys(52) = [character(len=24) :: &
         'ic_file', 'output_file', 't_end', 'ndim', 'kernel', 'eta', 'h_tolerance', &
         'h_max_iterations', 'gamma', 'formulation', 'alpha', 'alpha_min', 'alpha_max', &
         'beta', 'av_switch', 'av_decay', 'alpha_u', 'cond_switch', 'courant', &
@@ -380,7 +384,7 @@ contains
         'restart', 'physics', 'sr_dissipation', 'cond_signal', 'reorder_every', &
         'self_gravity', 'gravitational_constant', 'opening_angle', 'softening', &
         'softening_length', 'free_fall_factor', 'orbit_factor', 'external_potential', &
-        'potential_mass', 'potential_centre', 'schwarzschild_radius']
+        'potential_mass', 'potential_centre', 'schwarzschild_radius', 'pairs_per_thread']
       is_key = len_trim(name) > 0 .and. any(keys == name)
     end function is_key
 
@@ -441,6 +445,7 @@ contains
     o%potential_mass = p%potential_mass
     o%potential_centre = p%potential_centre
     o%schwarzschild_radius = p%schwarzschild_radius
+    o%pairs_per_thread = p%pairs_per_thread
     call choose('self_gravity', p%self_gravity, [character(len=24) :: 'none', 'tree'], &
                 [SELF_GRAVITY_NONE, SELF_GRAVITY_TREE], o%self_gravity)
     call choose('softening', p%softening, [character(len=24) :: 'kernel', 'fixed'], &
@@ -563,6 +568,7 @@ contains
     call param_add(list, 'potential_mass', p%potential_mass)
     call param_add(list, 'potential_centre', p%potential_centre)
     call param_add(list, 'schwarzschild_radius', p%schwarzschild_radius)
+    call param_add(list, 'pairs_per_thread', p%pairs_per_thread)
     call param_add(list, 'max_steps', p%max_steps)
     call param_add(list, 'log_every', p%log_every)
     call param_add(list, 'log_file', p%log_file)
@@ -1020,6 +1026,7 @@ contains
       '  sr_dissipation cond_signal reorder_every self_gravity gravitational_constant', &
       '  opening_angle softening softening_length free_fall_factor orbit_factor', &
       '  external_potential potential_mass potential_centre schwarzschild_radius', &
+      '  pairs_per_thread', &
       'Sinks (point masses) come from PartType5 of ic_file.', &
       'Defaults are those of sphbench.core.Options. restart = .true. continues the run', &
       'saved in ic_file (any sphcore snapshot) bit for bit. Exit status: 0 on success,', &

@@ -11,6 +11,7 @@ order or type.
 from __future__ import annotations
 
 import math
+import os
 import threading
 import weakref
 from dataclasses import dataclass, field, fields, replace
@@ -18,7 +19,15 @@ from typing import Callable
 
 import numpy as np
 
-from sphbench import _core
+# Threads waiting at a barrier sleep instead of spinning, unless the user
+# chose otherwise: libgomp reads this once, when the extension loads it.
+# Beside another busy program a spinning thread holds the core its partner
+# needs (measured on 2 cores beside a 2-thread OpenMP program: a 1e4-particle
+# 3D step on 2 threads 1.49 times as long as on 1 thread with libgomp's
+# default, 0.73 with passive; no change on a quiet machine, 0.50 and 0.52).
+os.environ.setdefault("OMP_WAIT_POLICY", "passive")
+
+from sphbench import _core  # noqa: E402
 
 _api = _core.api
 
@@ -160,6 +169,10 @@ class Options:
     potential_centre: tuple[float, float, float] = (0.0, 0.0, 0.0)
     schwarzschild_radius: float = 0.0
     """r_s of the Paczynski-Wiita potential."""
+    pairs_per_thread: float = 1.0e4
+    """Least work per thread of a step, in neighbour pairs (gas particles times the
+    neighbours eta implies): a smaller step uses fewer threads, whose parallel regions
+    would be too short to share (0: every thread always).  Changes no result."""
 
     @property
     def relativistic(self) -> bool:
@@ -226,6 +239,7 @@ class Options:
             float(self.potential_mass),
             np.asarray(self.potential_centre, dtype=np.float64),
             float(self.schwarzschild_radius),
+            float(self.pairs_per_thread),
         )
         _raise_for_status(status, message)
         global _active_simulation
@@ -524,6 +538,15 @@ class Simulation:
     def _ensure_active(self) -> None:
         if _active_simulation is None or _active_simulation() is not self:
             self._activate()
+
+    @property
+    def step_threads(self) -> int:
+        """OpenMP threads a step of this simulation uses: those requested
+        (``threads``, else the process's), but fewer for a step too small to
+        share (``Options.pairs_per_thread``)."""
+        with _core_lock:
+            self._ensure_active()
+            return int(_api.step_threads(int(self.particles.gas.sum()), max_threads()))
 
     def _call(self, routine, *leading, setup: bool = False) -> StepInfo:
         if self.options.relativistic:

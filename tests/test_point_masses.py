@@ -204,9 +204,10 @@ def test_gas_and_sinks_give_the_same_bits_for_any_threads_and_memory_order():
                                      rho=1.0, eta=1.2)
         sinks = PointMasses.create([[0.0, 0, 0], [0.5, 0, 0]], [[0, 0, 0], [0, 1.0, 0]],
                                    [1.0, 0.1], radius=[0.05, 0.02], softening=[0.02, 0.01])
+        # pairs_per_thread = 0: 300 particles would otherwise run on one thread.
         options = Options(ndim=3, self_gravity="tree", opening_angle=0.5,
                           external_potential="point-mass", potential_mass=0.5,
-                          potential_centre=(-2.0, 0.0, 0.0))
+                          potential_centre=(-2.0, 0.0, 0.0), pairs_per_thread=0.0)
         simulation = Simulation(particles, options, sinks=sinks, threads=threads)
         for _ in range(10):
             simulation.step()

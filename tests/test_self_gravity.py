@@ -86,7 +86,7 @@ def test_totals_are_conserved_in_a_collapsing_cloud(theta, energy, angular):
 
 def test_the_same_bits_for_any_thread_count_and_memory_order():
     x, particles = _cloud(u=0.1)
-    options = _options(opening_angle=0.5)
+    options = _options(opening_angle=0.5, pairs_per_thread=0.0)   # every thread, any size
     runs = []
     order = np.random.default_rng(2).permutation(N)
     for threads, permutation in ((1, np.arange(N)), (2, np.arange(N)), (2, order)):

@@ -212,7 +212,8 @@ def test_defaults_are_those_of_python_options(tmp_path, one_thread):
 
 def test_result_does_not_depend_on_thread_count(tmp_path):
     particles, options = sod_setup(1, 200)
-    param_file = prepare(tmp_path, particles, options, 0.05)
+    # pairs_per_thread = 0: a tube this small would otherwise step on one thread.
+    param_file = prepare(tmp_path, particles, options.with_(pairs_per_thread=0.0), 0.05)
     snapshots = []
     for threads in (1, 2):
         result = run_sphcore(param_file, threads=threads)

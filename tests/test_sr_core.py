@@ -260,8 +260,11 @@ SWITCHES = {"av_switch": "cullen-dehnen", "cond_switch": "price2008", "alpha_min
 def test_one_and_two_threads_agree_bit_for_bit(changes):
     previous = max_threads()
     try:
-        one = _colliding_flows(48, threads=1, ndim=2, steps=40, **changes).particles
-        two = _colliding_flows(48, threads=2, ndim=2, steps=40, **changes).particles
+        # pairs_per_thread = 0: both threads whatever the size.
+        one = _colliding_flows(48, threads=1, ndim=2, steps=40, pairs_per_thread=0.0,
+                               **changes).particles
+        two = _colliding_flows(48, threads=2, ndim=2, steps=40, pairs_per_thread=0.0,
+                               **changes).particles
     finally:
         set_threads(previous)
     for name in ("x", "v", "u", "rho", "h", "omega", "pressure", "acc", "dudt", "alpha",

@@ -13,7 +13,7 @@ FIELDS = ("x", "v", "u", "rho", "h", "omega", "acc", "dudt", "alpha", "alpha_u",
 def _run(threads, steps=30, **changes):
     case = load_case("sod")
     params = case.with_overrides({"av_switch": "cullen-dehnen", "cond_switch": "price2008",
-                                  **changes})
+                                  "pairs_per_thread": 0.0, **changes})
     particles, options = shock_tube.setup(params, case.options(params, 3), 30)
     sim = Simulation(particles, options, threads=threads)
     for _ in range(steps):
@@ -41,3 +41,39 @@ def test_thread_count_is_applied():
     assert max_threads() == 1
     set_threads(2)
     assert max_threads() == 2
+
+
+def test_small_steps_use_fewer_threads():
+    """A 1D tube of 720 particles (~6 neighbours each) steps on one thread of
+    two: its parallel regions are too short to share, and beside another busy
+    program a second thread made it up to 95 times slower (issue 21).  A 3D
+    tube of a few thousand particles keeps both; pairs_per_thread = 0 keeps
+    every thread for any size."""
+    case = load_case("sod")
+    previous = max_threads()
+    try:
+        for dim, resolution, threads in ((1, 1280, 1), (3, 30, 2)):
+            options = case.options(case.parameters, dim)
+            particles, options = shock_tube.setup(case.parameters, options, resolution)
+            assert Simulation(particles, options, threads=2).step_threads == threads, dim
+            everything = Simulation(particles, options.with_(pairs_per_thread=0.0), threads=2)
+            assert everything.step_threads == 2
+        assert Simulation(particles, options, threads=1).step_threads == 1
+    finally:
+        set_threads(previous)
+
+
+def test_team_size_changes_no_result():
+    """The same bits whether a small 1D tube steps on the team the rule
+    chooses (one thread) or on both threads."""
+    case = load_case("sod")
+    runs = []
+    for pairs_per_thread in (1.0e4, 0.0):
+        options = case.options(case.parameters, 1).with_(pairs_per_thread=pairs_per_thread)
+        particles, options = shock_tube.setup(case.parameters, options, 320)
+        sim = Simulation(particles, options, threads=2)
+        for _ in range(20):
+            sim.step()
+        runs.append(particles)
+    for name in FIELDS:
+        assert np.array_equal(getattr(runs[0], name), getattr(runs[1], name)), name
