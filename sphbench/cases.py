@@ -22,6 +22,37 @@ _OPTION_NAMES = set(Options.names()) - {"ndim", "boundary", "lower", "upper", "g
                                          "potential_centre"}
 
 
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _family_value(key: str, value, default):
+    """A family parameter checked against the kind of its default: numbers
+    finite (integers where the default is one), strings, booleans, and lists
+    of the same length and kinds."""
+    def wrong(expected: str):
+        return CaseError(f"parameter {key!r} must be {expected}, got {value!r}")
+
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise wrong("true or false")
+    elif _is_number(default):
+        if not (_is_number(value) and math.isfinite(value)):
+            raise wrong("a finite number")
+        if isinstance(default, int) and value != int(value):
+            raise wrong("an integer")
+        return type(default)(value)
+    elif isinstance(default, str):
+        if not isinstance(value, str):
+            raise wrong("a string")
+    elif isinstance(default, (list, tuple)):
+        if not (isinstance(value, (list, tuple)) and len(value) == len(default)):
+            raise wrong(f"a list of {len(default)} entries")
+        return [_family_value(f"{key}[{i}]", v, d)
+                for i, (v, d) in enumerate(zip(value, default, strict=True))]
+    return value
+
+
 class CaseError(ValueError):
     """A malformed case file or an invalid parameter."""
 
@@ -117,11 +148,19 @@ class Case:
                 params.update(scheme_options(overrides["scheme"]))
             except ValueError as error:
                 raise CaseError(f"case {self.name!r}: {error}") from None
+        module = family(self.family)
+        defaults = module.DEFAULTS
         for key, value in overrides.items():
             if key not in allowed:
                 raise CaseError(
                     f"unknown parameter {key!r} for case {self.name!r}; "
                     f"known: {', '.join(sorted(allowed))}")
+            if key in defaults:
+                value = _family_value(key, value, defaults[key])
+                if key in getattr(module, "POSITIVE", ()) and not value > 0:
+                    raise CaseError(f"parameter {key!r} must be positive, got {value!r}")
+                if key in getattr(module, "NON_NEGATIVE", ()) and not value >= 0:
+                    raise CaseError(f"parameter {key!r} must be >= 0, got {value!r}")
             params[key] = value
         return params
 

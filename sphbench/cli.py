@@ -115,11 +115,30 @@ def _observer(total: int, label: str):
     return SuiteProgress(total, label)
 
 
+def _tier_units(args):
+    """The work units of ``--tier`` (and ``--cases``, when given)."""
+    from sphbench.suite import work_units
+    cases = None
+    if args.cases:
+        names = [name for item in args.cases for name in item.split(",") if name]
+        if not names:
+            raise ValueError("--cases needs at least one case name")
+        cases = [load_case(name) for name in dict.fromkeys(names)]
+        skipped = [case.name for case in cases if args.tier == "quick" and case.tier != "quick"]
+        if skipped:
+            raise ValueError(f"case(s) {', '.join(skipped)} run in the nightly tier only: "
+                             f"add --tier nightly")
+    if args.jobs < 1:
+        raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
+    return work_units(args.tier, threads=1 if (args.jobs > 1 or args.scheduler) else None,
+                      cases=cases)
+
+
 def _cmd_suite(args) -> int:
     from sphbench.runner import write_json_atomic
-    from sphbench.suite import public_entry, run_suite, status_counts, summary_markdown, work_units
+    from sphbench.suite import public_entry, run_suite, status_counts, summary_markdown
 
-    units = work_units(args.tier, threads=1 if (args.jobs > 1 or args.scheduler) else None)
+    units = _tier_units(args)
     store = None
     if args.out:
         from sphbench.artefacts import case_directory, write_case_artefacts
@@ -177,9 +196,8 @@ def _history(args, create: bool = False):
 
 def _cmd_nightly(args) -> int:
     from sphbench.nightly import run_nightly
-    from sphbench.suite import work_units
 
-    units = work_units(args.tier, threads=1 if (args.jobs > 1 or args.scheduler) else None)
+    units = _tier_units(args)
     with _history(args, create=True) as history:
         # The report directory is only known once the run has its id.
         with _observer(len(units), f"nightly ({args.tier})") as observer:
@@ -343,6 +361,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "convergence studies (default: quick)")
         p.add_argument("--jobs", type=int, default=1,
                        help="cases in parallel, one thread each when > 1 (default 1)")
+        p.add_argument("--cases", nargs="+", metavar="NAME",
+                       help="run only these cases (names or .toml paths; commas also "
+                            "separate them; default: the whole tier)")
         p.add_argument("--scheduler", metavar="ADDRESS",
                        help="run the cases on this Dask distributed scheduler "
                             "(e.g. tcp://127.0.0.1:8786) instead of local processes")
@@ -442,6 +463,11 @@ def main(argv: list[str] | None = None) -> int:
     except SphError as error:
         print(f"sphbench: the core failed: {error}", file=sys.stderr)
         return EXIT_GATE_FAILED
+    except MemoryError:
+        # The particle budget refuses what cannot fit before allocating; this
+        # is the rest (e.g. another program took the memory meanwhile).
+        print("sphbench: error: out of memory (try a lower --resolution)", file=sys.stderr)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":

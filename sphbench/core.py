@@ -606,8 +606,19 @@ class Simulation:
 
     def run(self, t_end: float, callback: Callable[["Simulation"], None] | None = None,
             stop_times: tuple[float, ...] = (), max_steps: int = 10_000_000) -> None:
-        """Evolve to t_end, landing exactly on each of ``stop_times``."""
+        """Evolve to t_end, landing exactly on each of ``stop_times``.
+
+        A run that would need more than ``max_steps`` steps at its first time
+        step is refused before it starts (e.g. gamma = 1e19: a sound speed that
+        makes the step 1e-12), and one that takes more stops there."""
         self._activate()
+        if t_end > self.time:
+            dt = self.dt_next
+            projected = self.steps + (t_end - self.time) / dt if dt > 0 else math.inf
+            if not projected <= max_steps:
+                raise SphError(4, f"the time step {dt:.3g} would take about "
+                                  f"{projected:.3g} steps to reach t = {t_end}, more than "
+                                  f"max_steps = {max_steps}")
         targets = sorted(t for t in stop_times if self.time < t < t_end) + [t_end]
         for target in targets:
             while self.time < target * (1.0 - 1e-14):

@@ -13,6 +13,7 @@ import numpy as np
 
 from sphbench.cases import Case
 from sphbench.core import Simulation, max_threads
+from sphbench.ics.budget import ParticleBudgetError
 from sphbench.problems import family
 from sphbench.snapshot import write_snapshot
 
@@ -71,7 +72,10 @@ def gravitating(options, sinks) -> bool:
 def setup_problem(module, params: dict, options, resolution: int):
     """A family's set-up: (particles, options, sinks); a family whose problem
     has point masses returns them as a third item (else there are none)."""
-    made = module.setup(params, options, resolution)
+    try:
+        made = module.setup(params, options, resolution)
+    except ParticleBudgetError as error:
+        raise error.with_resolution(resolution, options.ndim) from None
     if len(made) == 3:
         return made
     particles, options = made
@@ -97,10 +101,13 @@ def run_case(case: Case, dim: int, resolution: int | None = None, threads: int |
     resolution = case.default_resolution(dim) if resolution is None else int(resolution)
     module = family(case.family)
     options = case.options(params, dim)
+    t_end = params["t_end"]
+    if not (isinstance(t_end, (int, float)) and not isinstance(t_end, bool)
+            and np.isfinite(t_end) and t_end >= 0):
+        raise ValueError(f"t_end must be a finite, non-negative number (0: analyse the "
+                         f"initial state), got {t_end!r}")
+    t_end = float(t_end)
     particles, options, sinks = setup_problem(module, params, options, resolution)
-    t_end = float(params["t_end"])
-    if not t_end >= 0:
-        raise ValueError(f"t_end must be non-negative (0: analyse the initial state), got {t_end}")
 
     out = Path(out_dir) if out_dir is not None else None
     record = recorded_parameters(case, params, dim, resolution)

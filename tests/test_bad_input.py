@@ -1,8 +1,10 @@
 """Bad input is a clear error naming the problem, and the process survives."""
 
 import math
+import re
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -134,3 +136,68 @@ def test_malformed_case_files(tmp_path, text, pattern):
     path.write_text(text)
     with pytest.raises(CaseError, match=pattern):
         load_case(path)
+
+
+@pytest.mark.parametrize("ndim,kernel,eta", [(1, "M6", 1e6), (3, "M4", 4.0), (2, "WendlandC6", 20.0)])
+def test_eta_implying_too_many_neighbours_is_an_error(ndim, kernel, eta):
+    """eta = 1e6 once ran for minutes without a word (issue 21)."""
+    with pytest.raises(SphInputError, match="eta too large: it implies about .* neighbours"):
+        Options(ndim=ndim, kernel=kernel, eta=eta).configure()
+
+
+def test_largest_eta_of_the_catalogue_is_allowed():
+    """C6 at eta 2.2 in 3D (the `best` scheme): about 357 neighbours."""
+    Options(ndim=3, kernel="WendlandC6", eta=2.2).configure()
+
+
+@pytest.mark.parametrize("args", [
+    ("run", "sod", "--dim", "1", "--resolution", "10000000000000"),
+    ("run", "sod", "--dim", "3", "--resolution", "100000"),
+    ("run", "polytrope", "--resolution", "5000"),
+    ("run", "sr_square", "--resolution", "400000"),
+    ("run", "sr_wall_shock", "--resolution", "10000000000000"),
+    ("ic", "gresho", "--resolution", "1000000", "--out", "ic.hdf5"),
+])
+def test_resolution_beyond_memory_exits_2_before_allocating(args, tmp_path):
+    """Once numpy's `Unable to allocate 36.4 TiB` (exit 1), or minutes of
+    silence in 3D (issue 21): now the count and memory, before allocating."""
+    start = time.monotonic()
+    result = subprocess.run([sys.executable, "-m", "sphbench", *args], capture_output=True,
+                            text=True, timeout=120, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert re.search(r"resolution \d+ in [123]-D asks for [0-9.e+]+ particles, which need",
+                     result.stderr)
+    assert "bytes each), but this machine has" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert time.monotonic() - start < 60
+
+
+@pytest.mark.parametrize("value", ["inf", "nan", "-1.0", "'soon'"])
+def test_bad_t_end_exits_2(value):
+    result = _cli("run", "sod", "--dim", "1", "--resolution", "40", "--set", f"t_end={value}")
+    assert result.returncode == 2, result.stderr
+    assert re.search(r"t_end'? must be a finite", result.stderr), result.stderr
+
+
+@pytest.mark.parametrize("args,message", [
+    (("suite", "--cases", "no_such_case"), "no case 'no_such_case'"),
+    (("suite", "--cases", ","), "--cases needs at least one case name"),
+    (("suite", "--cases", "kepler_binary_1000"), "run in the nightly tier only"),
+    (("suite", "--jobs", "0", "--cases", "sod"), "--jobs must be at least 1"),
+])
+def test_bad_case_selection_exits_2(args, message):
+    result = _cli(*args)
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr
+
+
+def test_run_that_would_take_too_many_steps_is_refused():
+    """gamma = 2^63 makes the sound speed 1e9 and the step 2.5e-12: 8e10 steps
+    to t_end, which the fuzz test once waited on (issue 21)."""
+    start = time.monotonic()
+    result = _cli("run", "sod", "--dim", "1", "--resolution", "40",
+                  "--set", "gamma=9223372036854775808")
+    assert result.returncode == 1, result.stderr
+    assert re.search(r"would take about 8\.\de\+10 steps to reach t = 0\.2, more than "
+                     r"max_steps = 10000000", result.stderr), result.stderr
+    assert time.monotonic() - start < 60

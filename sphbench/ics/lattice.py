@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from sphbench.ics.budget import check_particle_count
+
 #: Basis points of the unit cells, in units of the cell sides.
 _BASES = {
     ("line", 1): np.array([[0.5]]),
@@ -66,9 +68,11 @@ def fill_box(kind: str, lower, upper, sides) -> np.ndarray:
     sides = np.atleast_1d(np.asarray(sides, dtype=np.float64))
     ndim = lower.size
     basis = _BASES[(kind, ndim)]
-    counts = np.floor((upper - lower) / sides + 1e-9).astype(int)
+    counts = np.floor((upper - lower) / sides + 1e-9)
     if np.any(counts < 1):
         raise ValueError("box smaller than one lattice cell")
+    check_particle_count(float(np.prod(counts)) * len(basis))
+    counts = counts.astype(int)
     grids = np.meshgrid(*[np.arange(c) for c in counts], indexing="ij")
     cells = np.stack([g.ravel() for g in grids], axis=1).astype(np.float64)
     points = (cells[:, None, :] + basis[None, :, :]).reshape(-1, ndim)
@@ -98,6 +102,7 @@ def hexagonal_rows(lower, upper, per_row: int, rows: int) -> np.ndarray:
         raise ValueError("hexagonal_rows needs a 2D box with upper > lower")
     if per_row < 1 or rows < 1:
         raise ValueError("hexagonal_rows needs at least one row of one point")
+    check_particle_count(float(per_row) * float(rows))
     dx, dy = (upper - lower) / np.array([per_row, rows])
     j, i = np.meshgrid(np.arange(rows), np.arange(per_row), indexing="ij")
     x = lower[0] + (i + 0.25 + 0.5 * (j % 2)) * dx

@@ -27,6 +27,8 @@ DEFAULTS = {
     "t_end": 1.0,
     "lattice": "",
 }
+#: Parameters that must be > 0 (checked when a case is read).
+POSITIVE = ("rho0", "pressure")
 
 
 def density(params: dict, x) -> np.ndarray:

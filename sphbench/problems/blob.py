@@ -39,6 +39,9 @@ from sphbench.ics.lattice import cell_sides, fill_box
 DEFAULTS = {"chi": 10.0, "mach": 2.7, "pressure": 1.0, "rho_wind": 1.0, "radius": 1.0,
             "t_end": 7.25775, "report_tcc": [1.0, 2.0, 3.0],
             "density_threshold": 0.64, "temperature_threshold": 0.9}
+#: Parameters that must be > 0 (checked when a case is read).
+POSITIVE = ("chi", "mach", "pressure", "rho_wind", "radius", "density_threshold",
+            "temperature_threshold")
 
 #: Box in cloud radii (Spheral's 2D blob test) and the cloud centre.
 BOX = (40.0, 10.0)

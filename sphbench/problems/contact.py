@@ -43,6 +43,8 @@ from sphbench.metrics import error_norms
 
 DEFAULTS = {"t_end": 1.0, "rho_inside": 4.0, "rho_outside": 1.0, "pressure": 2.5,
             "vx": 0.0, "vy": 0.0}
+#: Parameters that must be > 0 (checked when a case is read).
+POSITIVE = ("rho_inside", "rho_outside", "pressure")
 
 LOW, HIGH = 0.25, 0.75
 

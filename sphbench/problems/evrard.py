@@ -31,6 +31,8 @@ from sphbench.ics.stars import evrard_positions
 from sphbench.problems.radial import radius_and_radial_velocity
 
 DEFAULTS = {"t_end": 0.8, "thermal_energy": 0.05, "reference_shells": 2000}
+#: Parameters that must be > 0 (checked when a case is read).
+POSITIVE = ("thermal_energy", "reference_shells")
 
 #: Bins of the profiles: log10 r from -2 to 0, 20 per decade.
 BIN_EDGES = np.logspace(-2.0, 0.0, 41)

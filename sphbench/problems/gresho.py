@@ -21,6 +21,8 @@ from sphbench.ics.lattice import DEFAULT_LATTICE, cell_sides, fill_box
 from sphbench.metrics import error_norms
 
 DEFAULTS = {"t_end": 1.0, "lattice": "", "bins": 20}
+#: Parameters that must be > 0 (checked when a case is read).
+POSITIVE = ("bins",)
 
 
 def azimuthal_velocity(r):

@@ -34,6 +34,9 @@ from sphbench.ics.lattice import DEFAULT_LATTICE, cell_sides, fill_box
 
 DEFAULTS = {"t_end": 1.5, "rho1": 1.0, "rho2": 2.0, "u1": 0.5, "u2": -0.5,
             "smoothing": 0.025, "seed": 0.01, "pressure": 2.5, "lattice": ""}
+#: Parameters that must be > 0, and >= 0 (checked when a case is read).
+POSITIVE = ("rho1", "rho2", "pressure")
+NON_NEGATIVE = ("smoothing",)
 
 WAVENUMBER = 4.0 * math.pi
 #: Glass start (lattice = "glass"): displacement of up to this many local

@@ -21,6 +21,9 @@ from sphbench.problems.radial import radius_and_radial_velocity
 
 DEFAULTS = {"radius": 1.0, "v0": 1.0, "pressure": 1e-6, "t_end": 0.6,
             "analysis_radius": 0.3, "lattice": ""}
+#: Parameters that must be > 0, and >= 0 (checked when a case is read).
+POSITIVE = ("radius", "pressure", "analysis_radius")
+NON_NEGATIVE = ("v0",)
 
 
 def setup(params: dict, options: Options, resolution: int):

@@ -29,6 +29,9 @@ from sphbench.ics.stars import polytrope_constant, polytrope_density, polytrope_
 from sphbench.metrics import binned_l1, error_norms, particle_spacing
 
 DEFAULTS = {"t_end": 10.0, "relax_time": 5.0, "relax_damping": 0.1}
+#: Parameters that must be > 0, and >= 0 (checked when a case is read).
+POSITIVE = ("relax_damping",)
+NON_NEGATIVE = ("relax_time",)
 
 MASS = RADIUS = 1.0
 

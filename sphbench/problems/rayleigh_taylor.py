@@ -35,6 +35,9 @@ from sphbench.ics.lattice import DEFAULT_LATTICE, cell_sides, fill_box
 
 DEFAULTS = {"t_end": 2.0, "gravity": -0.5, "interface_pressure": 10.0 / 7.0,
             "smoothing": 0.025, "seed": 0.025, "lattice": ""}
+#: Parameters that must be > 0, and >= 0 (checked when a case is read).
+POSITIVE = ("interface_pressure",)
+NON_NEGATIVE = ("smoothing",)
 
 #: Window of the early growth fit.
 EARLY = (0.25, 1.25)

@@ -24,6 +24,8 @@ from sphbench.problems.radial import radius_and_radial_velocity
 
 DEFAULTS = {"energy": 1.0, "pressure": 1e-5, "t_end": 0.1, "blast_smoothing": 2.0,
             "analysis_radius": 0.45, "lattice": ""}
+#: Parameters that must be > 0 (checked when a case is read).
+POSITIVE = ("energy", "pressure", "blast_smoothing", "analysis_radius")
 
 
 def setup(params: dict, options: Options, resolution: int):

@@ -23,6 +23,8 @@ from sphbench.ics.lattice import fill_box
 
 DEFAULTS = {"t_end": 2.0, "contact": "careless", "rho_inside": 4.0, "rho_outside": 1.0,
             "pressure": 2.5}
+#: Parameters that must be > 0 (checked when a case is read).
+POSITIVE = ("rho_inside", "rho_outside", "pressure")
 
 LOW, HIGH = 0.25, 0.75
 

@@ -29,6 +29,8 @@ DEFAULTS = {
     "t_end": 1.0,
     "lattice": "",
 }
+#: Parameters that must be > 0 (checked when a case is read).
+POSITIVE = ("rho0", "pressure")
 
 
 def setup(params: dict, options: Options, resolution: int):

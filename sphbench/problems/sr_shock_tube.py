@@ -42,6 +42,9 @@ DEFAULTS = {
     "wavenumber": 50.0,
     "reference_resolution": 0,
 }
+#: Parameters that must be > 0, and >= 0 (checked when a case is read).
+POSITIVE = ("wavenumber",)
+NON_NEGATIVE = ("reference_resolution",)
 
 HALF_LENGTH = shock_tube.HALF_LENGTH
 

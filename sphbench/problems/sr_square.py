@@ -34,11 +34,14 @@ import math
 import numpy as np
 
 from sphbench.core import Options, Particles, Simulation
+from sphbench.ics.budget import check_particle_count
 from sphbench.ics.lattice import hexagonal_rows
 from sphbench.metrics import l1_error
 
 DEFAULTS = {"t_end": 1.0001000150020003, "velocity": 0.9999, "pressure": 2.5,
             "rho_inside": 2.0, "rho_outside": 1.0}
+#: Parameters that must be > 0 (checked when a case is read).
+POSITIVE = ("pressure", "rho_inside", "rho_outside")
 
 LOW, HIGH = 0.25, 0.75
 
@@ -71,6 +74,9 @@ def layout(resolution: int) -> dict:
     stretch wins (ties: the first found)."""
     if resolution < 8 or resolution % 4:
         raise ValueError("the square needs a resolution >= 8 divisible by 4")
+    # Before the search over factor pairs, which is as long as the lattice:
+    # about nx^2 / (sqrt(3) / 2) points outside and a quarter more inside.
+    check_particle_count(1.25 * resolution**2 / _ROW_RATIO)
     nx = resolution
     centre = round(nx / _ROW_RATIO / 4)
     best = None

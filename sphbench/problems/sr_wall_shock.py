@@ -24,6 +24,7 @@ import numpy as np
 
 from sphbench.core import Options, Particles, Simulation
 from sphbench.exact.sr_wall_shock import solve
+from sphbench.ics.budget import check_particle_count
 from sphbench.metrics import l1_error
 
 DEFAULTS = {
@@ -33,6 +34,9 @@ DEFAULTS = {
     "t_end": 1.0,
     "analysis_from": 0.2,
 }
+#: Parameters that must be > 0, and >= 0 (checked when a case is read).
+POSITIVE = ("density",)
+NON_NEGATIVE = ("u1", "analysis_from")
 
 WALL = 1.0
 LOWER = -1.0
@@ -53,6 +57,7 @@ def setup(params: dict, options: Options, resolution: int):
         raise ValueError("the wall shock needs density > 0 and u1 >= 0")
     if not (isinstance(resolution, int) and resolution >= 2):
         raise ValueError(f"resolution must be an integer >= 2, got {resolution!r}")
+    check_particle_count((WALL - LOWER) * resolution)
     count = int(round((WALL - LOWER) * resolution))
     x = LOWER + (np.arange(count) + 0.5) * (WALL - LOWER) / count
     density = float(params["density"])

@@ -34,6 +34,10 @@ from sphbench.problems.polytrope import relaxed_star
 DEFAULTS = {"t_end": 9.0, "black_hole_mass": 1000.0, "penetration": 1.0,
             "start_distance": 4.0, "relax_time": 5.0, "relax_damping": 0.1,
             "schwarzschild_fraction": 0.01, "fallback_window": [1.5, 10.0]}
+#: Parameters that must be > 0, and >= 0 (checked when a case is read).
+POSITIVE = ("black_hole_mass", "penetration", "start_distance", "relax_damping",
+            "schwarzschild_fraction")
+NON_NEGATIVE = ("relax_time",)
 
 
 def tidal_radius(params: dict) -> float:

@@ -32,6 +32,9 @@ DEFAULTS = {
     "analysis_from": 0.1,
     "h_growth": 1.0,
 }
+#: Parameters that must be > 0, and >= 0 (checked when a case is read).
+POSITIVE = ("rho1", "p1", "h_growth")
+NON_NEGATIVE = ("analysis_from",)
 
 WALL = shock_tube.HALF_LENGTH
 
