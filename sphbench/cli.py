@@ -76,6 +76,26 @@ def run_case_cli(case, dim, args) -> dict:
                     snapshot_times=tuple(args.snapshot_times or ()))
 
 
+def _cmd_score(args) -> int:
+    from sphbench.score import score
+    case = load_case(args.case)
+    dim = args.dim if args.dim is not None else min(case.dims)
+    result = score(case, args.snapshot, dim, resolution=args.resolution,
+                   overrides=_parse_sets(args.set or []), out_dir=args.out)
+    print(f"{case.name} {dim}D from {args.snapshot} (t = {result['t_end']:.6g}, "
+          f"{result['n_gas']} gas particles)")
+    for name, value in sorted(result["metrics"].items()):
+        gate = next((g for g in result["gates"] if g["metric"] == name), None)
+        status = ("pass" if gate["passed"] else "FAIL") if gate else ""
+        limit = f"{gate['threshold']:.3e}" if gate else ""
+        print(f"{name:<22}{value:>14.3e}{limit:>14}  {status}".rstrip())
+    if not result["gated"]:
+        print("gates not applied: they hold for the case's default resolution and parameters")
+    if args.out:
+        print(f"wrote {args.out}/result.json")
+    return EXIT_OK if result["passed"] else EXIT_GATE_FAILED
+
+
 def _cmd_converge(args) -> int:
     from sphbench.convergence import converge
     from sphbench.runner import write_json_atomic
@@ -344,6 +364,18 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--snapshot-times", type=float, nargs="*", metavar="T",
                      help="extra snapshot times")
     run.set_defaults(handler=_cmd_run)
+
+    scoring = sub.add_parser("score", help="analyse a snapshot written by any code with a "
+                                           "case's metrics and gates (SWIFT/GADGET layout)")
+    scoring.add_argument("case", help="catalogue name or path to a .toml")
+    scoring.add_argument("snapshot", help="HDF5 snapshot (SWIFT/GADGET layout)")
+    scoring.add_argument("--dim", type=int, choices=(1, 2, 3))
+    scoring.add_argument("--resolution", type=int,
+                         help="the resolution the snapshot's run used (default: the case's)")
+    scoring.add_argument("--set", action="append", metavar="KEY=VALUE",
+                         help="a case parameter the run used (repeatable)")
+    scoring.add_argument("--out", help="directory for result.json")
+    scoring.set_defaults(handler=_cmd_score)
 
     conv = sub.add_parser("converge", help="run a case at several resolutions, fit orders")
     conv.add_argument("case")

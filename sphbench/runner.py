@@ -69,6 +69,22 @@ def gravitating(options, sinks) -> bool:
             or (sinks is not None and sinks.n > 0))
 
 
+def gate_results(case: Case, dim: int, metrics: dict, conservation: dict) -> list[dict]:
+    """The case's gates in ``dim`` applied to ``metrics`` (a gate on
+    "conservation_<name>" bounds |the change of that total|); a metric that
+    is missing or not finite fails its gate."""
+    gates = []
+    for gate in case.gates(dim):
+        value = metrics.get(gate.metric)
+        if value is None and gate.metric.startswith("conservation_"):
+            change = conservation.get(gate.metric.removeprefix("conservation_"))
+            value = None if change is None else abs(change)
+        passed = value is not None and bool(np.isfinite(value)) and value <= gate.threshold
+        gates.append({"metric": gate.metric, "value": value, "threshold": gate.threshold,
+                      "passed": passed})
+    return gates
+
+
 def setup_problem(module, params: dict, options, resolution: int):
     """A family's set-up: (particles, options, sinks); a family whose problem
     has point masses returns them as a third item (else there are none)."""
@@ -154,16 +170,7 @@ def run_case(case: Case, dim: int, resolution: int | None = None, threads: int |
     gated = resolution == case.default_resolution(dim) and not overrides
     conservation = _conservation_errors(sim.initial, sim.conserved(), gravitating(options, sinks),
                                         options.external_potential != "none")
-    gates = []
-    for gate in case.gates(dim) if gated else []:
-        # A gate on "conservation_<name>" bounds |the change of that total|.
-        value = metrics.get(gate.metric)
-        if value is None and gate.metric.startswith("conservation_"):
-            change = conservation.get(gate.metric.removeprefix("conservation_"))
-            value = None if change is None else abs(change)
-        passed = value is not None and bool(np.isfinite(value)) and value <= gate.threshold
-        gates.append({"metric": gate.metric, "value": value, "threshold": gate.threshold,
-                      "passed": passed})
+    gates = gate_results(case, dim, metrics, conservation) if gated else []
     n_gas = int(particles.gas.sum())
     result = {
         "case": case.name,

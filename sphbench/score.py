@@ -1,0 +1,148 @@
+"""Score a snapshot written by any code with a case's own analysis.
+
+``sphbench score CASE SNAPSHOT`` reads a snapshot in the SWIFT/GADGET HDF5
+layout (which SWIFT, GADGET-4, sphcore and ``sphbench run`` write), builds
+the state a family's ``analyze`` reads (particles, options, time, sinks),
+and applies the case's metrics and gates as ``sphbench run`` does, writing
+the same ``result.json``.  The options (box, boundaries, gamma, ...) are
+those the case's own set-up makes at that resolution; the time is the
+snapshot's; particle types: gas in PartType0 (boundary particles flagged by
+``IsBoundary``), point masses in PartType5.  What the analysis needs and
+the file lacks is an error naming the field.
+
+Not yet: PHANTOM's native dumps (the ``sarracen`` reader), special-
+relativistic snapshots, families whose analysis needs the run's time series
+(a monitor), and the conservation figures of gravitating runs (the total
+potential energy is not in a snapshot); each is an error or left out of
+``conservation``, saying so.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from sphbench.cases import Case
+from sphbench.core import Particles, PointMasses, Simulation
+from sphbench.problems import family
+from sphbench.runner import gate_results, gravitating, setup_problem, write_json_atomic
+
+#: Gas fields every analysis reads, by their names in the layout.
+REQUIRED = ("Coordinates", "Velocities", "Masses", "Density", "InternalEnergy",
+            "SmoothingLength")
+
+
+class SnapshotError(ValueError):
+    """A snapshot that cannot be scored (missing field, wrong dimension, ...)."""
+
+
+class SnapshotState:
+    """What a family's ``analyze`` reads from a Simulation, from a snapshot."""
+
+    conserved = Simulation.conserved
+
+    def __init__(self, particles: Particles, options, time: float, sinks: PointMasses):
+        self.particles = particles
+        self.options = options
+        self.time = time
+        self.sinks = sinks
+        self.steps = 0
+
+
+def _attribute(group, name: str, path):
+    if name not in group.attrs:
+        raise SnapshotError(f"{path}: the analysis needs /{group.name.strip('/')} attribute "
+                            f"{name!r}, which the file lacks")
+    value = np.asarray(group.attrs[name]).ravel()
+    return value[0] if value.size else value
+
+
+def read_state(path: str | os.PathLike, options, dim: int) -> SnapshotState:
+    """The gas (and point masses) of a snapshot as a :class:`SnapshotState`."""
+    path = Path(path)
+    if not path.is_file():
+        raise SnapshotError(f"no snapshot {str(path)!r}")
+    if not h5py.is_hdf5(path):
+        raise SnapshotError(f"{path} is not an HDF5 file (the SWIFT/GADGET layout is)")
+    with h5py.File(path, "r") as f:
+        for group in ("Header", "PartType0"):
+            if group not in f:
+                raise SnapshotError(f"{path}: no /{group} group: not the SWIFT/GADGET layout")
+        header, gas = f["Header"], f["PartType0"]
+        ndim = int(_attribute(header, "Dimension", path))
+        if ndim != dim:
+            raise SnapshotError(f"{path} is {ndim}-D, the case was asked in {dim}-D")
+        time = float(_attribute(header, "Time", path))
+        missing = [name for name in REQUIRED if name not in gas]
+        if missing:
+            raise SnapshotError(f"{path}: the analysis needs PartType0/{', '.join(missing)}, "
+                                f"which the file lacks")
+        fields = {name: gas[name][...] for name in gas}
+        sinks = None
+        if "PartType5" in f and "Masses" in f["PartType5"]:
+            group = f["PartType5"]
+            x = group["Coordinates"][:, :ndim]
+            v = group["Velocities"][:, :ndim] if "Velocities" in group else np.zeros_like(x)
+            sinks = PointMasses.create(x, v, group["Masses"][...])
+    if options.relativistic or "CanonicalMomentum" in fields:
+        raise SnapshotError("scoring special-relativistic snapshots is not supported yet")
+    x = fields["Coordinates"][:, :ndim]
+    frozen = fields.get("IsBoundary", np.zeros(len(x))).astype(np.intc)
+    particles = Particles.create(x, fields["Velocities"][:, :ndim], fields["Masses"],
+                                 fields["InternalEnergy"], fields["Density"],
+                                 h=fields["SmoothingLength"], frozen=frozen)
+    rho, u = particles.rho, particles.u
+    # Codes that do not write the pressure: the case's ideal gas, P = (gamma - 1) rho u.
+    particles.pressure = (fields["Pressure"].astype(np.float64) if "Pressure" in fields
+                          else (options.gamma - 1.0) * rho * u)
+    particles.sound_speed = np.sqrt(options.gamma * particles.pressure / rho)
+    if "Potentials" in fields:
+        particles.potential = fields["Potentials"].astype(np.float64)
+    return SnapshotState(particles, options, time, sinks or PointMasses.none(ndim))
+
+
+def score(case: Case, snapshot: str | os.PathLike, dim: int, resolution: int | None = None,
+          overrides: dict | None = None, out_dir: str | os.PathLike | None = None) -> dict:
+    """Metrics and gates of ``snapshot`` for ``case``; the result of ``run_case``
+    without the run (steps 0, no wall time)."""
+    overrides = overrides or {}
+    params = case.with_overrides(overrides)
+    module = family(case.family)
+    if hasattr(module, "monitor") or hasattr(module, "make_monitor"):
+        raise SnapshotError(f"case {case.name!r} is measured on the run's time series, "
+                            f"which a snapshot does not hold: it cannot be scored from one")
+    if dim not in case.dims:
+        raise SnapshotError(f"case {case.name!r} has no {dim}-D set-up; it has "
+                            f"{', '.join(f'{d}-D' for d in sorted(case.dims))}")
+    resolution = case.default_resolution(dim) if resolution is None else int(resolution)
+    initial_particles, options, initial_sinks = setup_problem(
+        module, params, case.options(params, dim), resolution)
+    state = read_state(snapshot, options, dim)
+    metrics = module.analyze(state, params)
+    with_gravity = gravitating(options, initial_sinks)
+    conservation = {}
+    if not with_gravity:
+        initial = Simulation(initial_particles, options, sinks=initial_sinks).initial
+        final = state.conserved()
+        scale = max(abs(initial["energy"]), 1e-300)
+        conservation["energy_relative"] = (final["energy"] - initial["energy"]) / scale
+        momentum_scale = max(np.sqrt(2.0 * initial["mass"] * scale), 1e-300)
+        for key in final:
+            if key.startswith("momentum_"):
+                conservation[key] = (final[key] - initial[key]) / momentum_scale
+    gated = resolution == case.default_resolution(dim) and not overrides
+    gates = gate_results(case, dim, metrics, conservation) if gated else []
+    result = {
+        "case": case.name, "family": case.family, "dim": dim, "resolution": resolution,
+        "snapshot": str(snapshot), "n_particles": int(state.particles.n),
+        "n_gas": int(state.particles.gas.sum()), "steps": 0, "t_end": state.time,
+        "metrics": metrics, "conservation": conservation, "gated": gated, "gates": gates,
+        "passed": all(g["passed"] for g in gates),
+        "parameters": dict(params, case=case.name, dim=dim, resolution=resolution),
+    }
+    if out_dir is not None:
+        write_json_atomic(Path(out_dir) / "result.json", result)
+    return result
