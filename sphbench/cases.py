@@ -26,10 +26,10 @@ def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def _family_value(key: str, value, default):
+def _family_value(key: str, value, default, number: str = "a finite number"):
     """A family parameter checked against the kind of its default: numbers
     finite (integers where the default is one), strings, booleans, and lists
-    of the same length and kinds."""
+    of the same length and kinds; ``number`` names what a number must be."""
     def wrong(expected: str):
         return CaseError(f"parameter {key!r} must be {expected}, got {value!r}")
 
@@ -38,7 +38,7 @@ def _family_value(key: str, value, default):
             raise wrong("true or false")
     elif _is_number(default):
         if not (_is_number(value) and math.isfinite(value)):
-            raise wrong("a finite number")
+            raise wrong(number)
         if isinstance(default, int) and value != int(value):
             raise wrong("an integer")
         return type(default)(value)
@@ -156,11 +156,13 @@ class Case:
                     f"unknown parameter {key!r} for case {self.name!r}; "
                     f"known: {', '.join(sorted(allowed))}")
             if key in defaults:
-                value = _family_value(key, value, defaults[key])
-                if key in getattr(module, "POSITIVE", ()) and not value > 0:
-                    raise CaseError(f"parameter {key!r} must be positive, got {value!r}")
-                if key in getattr(module, "NON_NEGATIVE", ()) and not value >= 0:
-                    raise CaseError(f"parameter {key!r} must be >= 0, got {value!r}")
+                positive = key in getattr(module, "POSITIVE", ())
+                non_negative = key in getattr(module, "NON_NEGATIVE", ())
+                number = ("a positive number" if positive else
+                          "a non-negative number" if non_negative else "a finite number")
+                value = _family_value(key, value, defaults[key], number)
+                if (positive and not value > 0) or (non_negative and not value >= 0):
+                    raise CaseError(f"parameter {key!r} must be {number}, got {value!r}")
             params[key] = value
         return params
 

@@ -616,7 +616,7 @@ class Simulation:
             dt = self.dt_next
             projected = self.steps + (t_end - self.time) / dt if dt > 0 else math.inf
             if not projected <= max_steps:
-                raise SphError(4, f"the time step {dt:.3g} would take about "
+                raise SphError(4, f"the time step collapsed to {dt:.3g}: about "
                                   f"{projected:.3g} steps to reach t = {t_end}, more than "
                                   f"max_steps = {max_steps}")
         targets = sorted(t for t in stop_times if self.time < t < t_end) + [t_end]

@@ -138,7 +138,8 @@ def test_malformed_case_files(tmp_path, text, pattern):
         load_case(path)
 
 
-@pytest.mark.parametrize("ndim,kernel,eta", [(1, "M6", 1e6), (3, "M4", 4.0), (2, "WendlandC6", 20.0)])
+@pytest.mark.parametrize("ndim,kernel,eta",
+                         [(1, "M6", 1e6), (3, "M4", 4.0), (2, "WendlandC6", 20.0)])
 def test_eta_implying_too_many_neighbours_is_an_error(ndim, kernel, eta):
     """eta = 1e6 once ran for minutes without a word (issue 21)."""
     with pytest.raises(SphInputError, match="eta too large: it implies about .* neighbours"):
@@ -198,6 +199,7 @@ def test_run_that_would_take_too_many_steps_is_refused():
     result = _cli("run", "sod", "--dim", "1", "--resolution", "40",
                   "--set", "gamma=9223372036854775808")
     assert result.returncode == 1, result.stderr
-    assert re.search(r"would take about 8\.\de\+10 steps to reach t = 0\.2, more than "
-                     r"max_steps = 10000000", result.stderr), result.stderr
+    assert re.search(r"the time step collapsed to 2\.47e-12: about 8\.\de\+10 steps to "
+                     r"reach t = 0\.2, more than max_steps = 10000000", result.stderr), \
+        result.stderr
     assert time.monotonic() - start < 60
