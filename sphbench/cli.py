@@ -39,9 +39,10 @@ def _parse_sets(items: list[str]) -> dict:
 
 
 def _print_table(result: dict) -> None:
+    code = f"  code {result['code']} {result['code_version']}" if "code" in result else ""
     print(f"case {result['case']}  dim {result['dim']}  resolution {result['resolution']}"
           f"  N_gas {result['n_gas']}  steps {result['steps']}"
-          f"  wall {result['wall_time_s']:.2f} s  threads {result['threads']}")
+          f"  wall {result['wall_time_s']:.2f} s  threads {result['threads']}{code}")
     print(f"{'metric':<22}{'value':>14}{'gate':>14}  status")
     gates = {g["metric"]: g for g in result["gates"]}
     for name, value in result["metrics"].items():
@@ -64,13 +65,21 @@ def _cmd_run(args) -> int:
     result = run_case_cli(case, dim, args)
     _print_table(result)
     if args.out:
-        print(f"wrote {args.out}/result.json and {len(result['snapshots'])} snapshot(s)")
+        print(f"wrote {args.out}/result.json"
+              + (f" and {len(result['snapshots'])} snapshot(s)" if "snapshots" in result else ""))
     return EXIT_OK if result["passed"] else EXIT_GATE_FAILED
 
 
 def run_case_cli(case, dim, args) -> dict:
     from sphbench.runner import run_case
     overrides = _parse_sets(args.set or [])
+    if args.code:
+        from sphbench.codes import run_with_code
+        if args.snapshot_times:
+            raise ValueError("--snapshot-times is for the Python run, not for --code")
+        return run_with_code(case, dim, args.code, resolution=args.resolution,
+                             overrides=overrides, out_dir=args.out, threads=args.threads,
+                             executable=args.code_path)
     return run_case(case, dim, resolution=args.resolution, threads=args.threads,
                     overrides=overrides, out_dir=args.out,
                     snapshot_times=tuple(args.snapshot_times or ()))
@@ -363,6 +372,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help="directory for snapshots and result.json")
     run.add_argument("--snapshot-times", type=float, nargs="*", metavar="T",
                      help="extra snapshot times")
+    run.add_argument("--code", metavar="NAME",
+                     help="run the case with this code's executable and score its final "
+                          "snapshot (sphcore)")
+    run.add_argument("--code-path", metavar="PATH",
+                     help="the code's executable (default: its environment variable, e.g. "
+                          "$SPHCORE, else where it is built or on PATH)")
     run.set_defaults(handler=_cmd_run)
 
     scoring = sub.add_parser("score", help="analyse a snapshot written by any code with a "
@@ -494,6 +509,12 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     except SphError as error:
         print(f"sphbench: the core failed: {error}", file=sys.stderr)
+        return EXIT_GATE_FAILED
+    except RuntimeError as error:   # a code run through an adapter failed
+        from sphbench.codes import CodeRunError
+        if not isinstance(error, CodeRunError):
+            raise
+        print(f"sphbench: {error}", file=sys.stderr)
         return EXIT_GATE_FAILED
     except MemoryError:
         # The particle budget refuses what cannot fit before allocating; this

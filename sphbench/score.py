@@ -135,11 +135,18 @@ def score(case: Case, snapshot: str | os.PathLike, dim: int, resolution: int | N
                 conservation[key] = (final[key] - initial[key]) / momentum_scale
     gated = resolution == case.default_resolution(dim) and not overrides
     gates = gate_results(case, dim, metrics, conservation) if gated else []
+    # Conservation gates of gravitating runs cannot be measured from a snapshot:
+    # listed apart, neither passed nor failed.
+    unmeasured = [g["metric"] for g in gates if g["value"] is None
+                  and g["metric"].removeprefix("conservation_") not in conservation
+                  and g["metric"].startswith("conservation_")]
+    gates = [g for g in gates if g["metric"] not in unmeasured]
     result = {
         "case": case.name, "family": case.family, "dim": dim, "resolution": resolution,
         "snapshot": str(snapshot), "n_particles": int(state.particles.n),
         "n_gas": int(state.particles.gas.sum()), "steps": 0, "t_end": state.time,
         "metrics": metrics, "conservation": conservation, "gated": gated, "gates": gates,
+        "gates_not_measured": unmeasured,
         "passed": all(g["passed"] for g in gates),
         "parameters": dict(params, case=case.name, dim=dim, resolution=resolution),
     }
