@@ -178,6 +178,7 @@ BASE_COMMANDS = {
     "report": ["report", "latest", "--no-pdf", "--out", "report"],
     "history": ["history", "lattice_density", "density_error"],
     "accept": ["accept", "latest"],
+    "score": ["score", "sod", "snapshot.h5", "--dim", "1", "--resolution", "40"],
 }
 OPTIONS = ["--dim", "--resolution", "--resolutions", "--threads", "--set", "--out", "--jobs",
            "--tier", "--cases", "--db", "--case", "--snapshot-times", "--no-pdf", "--csv",
@@ -185,7 +186,7 @@ OPTIONS = ["--dim", "--resolution", "--resolutions", "--threads", "--set", "--ou
 OPTION_VALUES = ["-1", "0", "4", "nan", "inf", "1e300", "10000000000000", "abc", "",
                  "eta=nan", "eta=1e6", "t_end=-1", "kernel=M7", "gamma=inf", "t_end=abc",
                  "/nonexistent/dir/file", "lattice_density", "nightly", "latest", "999",
-                 "sod,nothing", ","]
+                 "sod,nothing", ",", "snapshot.h5", "history.sqlite"]
 
 
 @st.composite
@@ -209,10 +210,14 @@ def mutated_command(draw):
 
 @pytest.fixture(scope="module")
 def history_directory(tmp_path_factory):
-    """A directory whose history.sqlite holds one complete nightly run."""
+    """A directory whose history.sqlite holds one complete nightly run, and a
+    snapshot of a small Sod run (for `score`)."""
     directory = tmp_path_factory.mktemp("fuzz-history")
     result = _sphbench(["nightly", "--cases", "lattice_density", "--no-report"], directory)
     assert result.returncode == 0, result.stderr
+    result = _sphbench(["run", "sod", "--dim", "1", "--resolution", "40", "--out", "sod"],
+                       directory)
+    assert result.returncode in (0, 1), result.stderr
     return directory
 
 
@@ -220,6 +225,8 @@ def _run_mutated_command(argv, history_directory) -> None:
     with tempfile.TemporaryDirectory() as directory:
         work = Path(directory)
         (work / "history.sqlite").write_bytes((history_directory / "history.sqlite").read_bytes())
+        (work / "snapshot.h5").write_bytes(
+            (history_directory / "sod" / "snapshot_final.h5").read_bytes())
         _check(_sphbench(argv, work), "sphbench " + " ".join(map(repr, argv)))
 
 
