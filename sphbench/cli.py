@@ -159,8 +159,12 @@ def _tier_units(args):
                              f"add --tier nightly")
     if args.jobs < 1:
         raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
-    return work_units(args.tier, threads=1 if (args.jobs > 1 or args.scheduler) else None,
-                      cases=cases)
+    code = getattr(args, "code", None)
+    units = work_units(args.tier, threads=1 if (args.jobs > 1 or args.scheduler) else None,
+                       cases=cases, code=code, code_path=getattr(args, "code_path", None))
+    if code and not units:
+        raise ValueError(f"{code} can run none of the cases asked for")
+    return units
 
 
 def _cmd_suite(args) -> int:
@@ -168,6 +172,9 @@ def _cmd_suite(args) -> int:
     from sphbench.suite import public_entry, run_suite, status_counts, summary_markdown
 
     units = _tier_units(args)
+    if args.code:
+        print(f"{len(units)} (case, dim) run by {args.code}; the cases its adapter cannot run "
+              f"are left out (`sphbench run CASE --code {args.code}` says why)")
     store = None
     if args.out:
         from sphbench.artefacts import case_directory, write_case_artefacts
@@ -422,6 +429,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     suite = sub.add_parser("suite", help="run a tier of the catalogue (no history)")
     add_tier_options(suite)
+    suite.add_argument("--code", metavar="NAME",
+                       help="run the cases with this code's executable (sphcore); the cases "
+                            "its adapter cannot run are left out; no convergence studies")
+    suite.add_argument("--code-path", metavar="PATH", help="the code's executable")
     suite.add_argument("--out", help="directory for summary.json, summary.md and per case "
                                      "result.json, profiles.h5 and the final snapshot")
     suite.set_defaults(handler=_cmd_suite)

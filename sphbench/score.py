@@ -105,9 +105,11 @@ def read_state(path: str | os.PathLike, options, dim: int) -> SnapshotState:
 
 
 def score(case: Case, snapshot: str | os.PathLike, dim: int, resolution: int | None = None,
-          overrides: dict | None = None, out_dir: str | os.PathLike | None = None) -> dict:
+          overrides: dict | None = None, out_dir: str | os.PathLike | None = None,
+          keep_state: bool = False) -> dict:
     """Metrics and gates of ``snapshot`` for ``case``; the result of ``run_case``
-    without the run (steps 0, no wall time)."""
+    without the run (steps 0, no wall time); with ``keep_state`` also the
+    snapshot's state under "simulation", as ``run_case`` returns its run."""
     overrides = overrides or {}
     params = case.with_overrides(overrides)
     module = family(case.family)
@@ -152,4 +154,6 @@ def score(case: Case, snapshot: str | os.PathLike, dim: int, resolution: int | N
     }
     if out_dir is not None:
         write_json_atomic(Path(out_dir) / "result.json", result)
+    if keep_state:
+        result["simulation"] = state
     return result

@@ -50,21 +50,32 @@ class WorkUnit:
     dim: int
     tier: str = "quick"
     threads: int | None = None
+    code: str | None = None
+    """Run by this code's adapter (sphbench.codes) instead of the Python core."""
+    code_path: str | None = None
 
     @property
     def key(self) -> str:
         return f"{self.case}-{self.dim}d"
 
 
-def work_units(tier: str = "quick", threads: int | None = None, cases=None) -> list[WorkUnit]:
+def work_units(tier: str = "quick", threads: int | None = None, cases=None,
+               code: str | None = None, code_path: str | None = None) -> list[WorkUnit]:
     """The (case, dim) pairs of ``tier``; ``cases`` defaults to the whole
-    catalogue, of which the quick tier leaves out the nightly-only cases."""
+    catalogue, of which the quick tier leaves out the nightly-only cases.
+    With ``code``, the (case, dim) pairs its adapter cannot run are left out."""
     if tier not in TIERS:
         raise ValueError(f"unknown tier {tier!r}; known: {', '.join(TIERS)}")
     cases = catalogue() if cases is None else cases
-    return [WorkUnit(case.name, str(case.path), dim, tier, threads)
-            for case in cases if tier == "nightly" or case.tier == "quick"
-            for dim in sorted(case.dims)]
+    units = [WorkUnit(case.name, str(case.path), dim, tier, threads, code, code_path)
+             for case in cases if tier == "nightly" or case.tier == "quick"
+             for dim in sorted(case.dims)]
+    if code is not None:
+        from sphbench.codes import adapter
+        module = adapter(code)
+        by_name = {case.name: case for case in cases}
+        units = [u for u in units if module.unsupported(by_name[u.case], u.dim) is None]
+    return units
 
 
 def _history_arrays(history: list[dict]) -> dict[str, np.ndarray]:
@@ -100,7 +111,15 @@ def run_unit(unit: WorkUnit, report=None) -> dict:
             if report is not None:
                 report(share * fraction)
 
-        result = run_case(case, unit.dim, threads=unit.threads, progress=quick_progress)
+        if unit.code:
+            from sphbench.codes import run_with_code
+            # The code's own run is scored; convergence studies stay with the core.
+            study_wanted = False
+            result = run_with_code(case, unit.dim, unit.code, threads=unit.threads,
+                                   executable=unit.code_path, keep_state=True)
+            entry.update(code=unit.code, code_version=result["code_version"])
+        else:
+            result = run_case(case, unit.dim, threads=unit.threads, progress=quick_progress)
         sim = result.pop("simulation")
         xfail = {g.metric: g.xfail for g in case.gates(unit.dim)}
         gate_checks = [dict(g, xfail=xfail.get(g["metric"], "")) for g in result["gates"]]
@@ -114,7 +133,7 @@ def run_unit(unit: WorkUnit, report=None) -> dict:
             threads=result["threads"], metrics=result["metrics"], gates=gate_checks,
             conservation=result["conservation"], parameters=result["parameters"],
             profiles={k: np.asarray(v, dtype=np.float64) for k, v in profiles.items()},
-            time_series=_history_arrays(result["history"]),
+            time_series=_history_arrays(result.get("history", [])),
             final_state={"particles": sim.particles, "sinks": sim.sinks, "time": sim.time,
                          "parameters": result["parameters"],
                          "box": tuple(float(hi - lo) for lo, hi in

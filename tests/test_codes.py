@@ -67,3 +67,20 @@ def test_unsupported_cases_and_missing_executables():
     assert result.returncode == 2 and "/no/such/sphcore" in result.stderr
     result = _cli("run", "kh_triggered", "--code", "sphcore")
     assert result.returncode == 2 and "cannot run case 'kh_triggered'" in result.stderr
+
+
+@needs_sphcore
+def test_suite_through_sphcore(tmp_path):
+    """`suite --code sphcore`: the cases its adapter can run, scored, with the
+    code recorded; the Kelvin-Helmholtz case (a time series) is left out."""
+    result = _cli("suite", "--code", "sphcore", "--code-path", str(SPHCORE), "--cases",
+                  "sine_advection,kh_triggered", "--jobs", "2", "--out", str(tmp_path))
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "2 (case, dim) run by sphcore" in result.stdout
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    entries = {(e["case"], e["dim"]): e for e in summary["entries"]}
+    assert set(entries) == {("sine_advection", 1), ("sine_advection", 2)}
+    python = run_case(load_case("sine_advection"), 1, threads=1)
+    entry = entries[("sine_advection", 1)]
+    assert entry["status"] == "passed" and entry["code"] == "sphcore"
+    assert entry["metrics"] == python["metrics"]

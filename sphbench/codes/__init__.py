@@ -50,9 +50,11 @@ def adapter(name: str):
 
 def run_with_code(case: Case, dim: int, code: str, resolution: int | None = None,
                   overrides: dict | None = None, out_dir: str | os.PathLike | None = None,
-                  threads: int | None = None, executable: str | None = None) -> dict:
+                  threads: int | None = None, executable: str | None = None,
+                  keep_state: bool = False) -> dict:
     """Run ``case`` with ``code`` and score its final snapshot: the result of
-    ``run_case`` with the code's name, version and executable added."""
+    ``run_case`` with the code's name, version and executable added (and, with
+    ``keep_state``, the snapshot's state under "simulation")."""
     module = adapter(code)
     reason = module.unsupported(case, dim)
     if reason:
@@ -65,12 +67,14 @@ def run_with_code(case: Case, dim: int, code: str, resolution: int | None = None
         start = time.perf_counter()
         run = module.run(case, dim, resolution, overrides or {}, work, program, threads)
         wall = time.perf_counter() - start
-        result = score(case, run.snapshot, dim, resolution=resolution, overrides=overrides)
+        result = score(case, run.snapshot, dim, resolution=resolution, overrides=overrides,
+                       keep_state=keep_state)
     n_gas = result["n_gas"]
     result.update(code=code, code_version=module.version(program), executable=str(program),
                   steps=run.steps, wall_time_s=wall, threads=threads,
                   particle_updates_per_s=(n_gas * run.steps / wall
                                           if run.steps and wall > 0 else None))
     if out_dir is not None:
-        write_json_atomic(Path(out_dir) / "result.json", result)
+        write_json_atomic(Path(out_dir) / "result.json",
+                          {k: v for k, v in result.items() if k != "simulation"})
     return result
