@@ -43,6 +43,11 @@ def _print_table(result: dict) -> None:
     print(f"case {result['case']}  dim {result['dim']}  resolution {result['resolution']}"
           f"  N_gas {result['n_gas']}  steps {result['steps']}"
           f"  wall {result['wall_time_s']:.2f} s  threads {result['threads']}{code}")
+    _print_metrics(result)
+
+
+def _print_metrics(result: dict) -> None:
+    """The metrics and conservation figures of a result with their gates."""
     print(f"{'metric':<22}{'value':>14}{'gate':>14}  status")
     gates = {g["metric"]: g for g in result["gates"]}
     for name, value in result["metrics"].items():
@@ -91,15 +96,11 @@ def _cmd_score(args) -> int:
     dim = args.dim if args.dim is not None else min(case.dims)
     result = score(case, args.snapshot, dim, resolution=args.resolution,
                    overrides=_parse_sets(args.set or []), out_dir=args.out)
-    print(f"{case.name} {dim}D from {args.snapshot} (t = {result['t_end']:.6g}, "
-          f"{result['n_gas']} gas particles)")
-    for name, value in sorted(result["metrics"].items()):
-        gate = next((g for g in result["gates"] if g["metric"] == name), None)
-        status = ("pass" if gate["passed"] else "FAIL") if gate else ""
-        limit = f"{gate['threshold']:.3e}" if gate else ""
-        print(f"{name:<22}{value:>14.3e}{limit:>14}  {status}".rstrip())
-    if not result["gated"]:
-        print("gates not applied: they hold for the case's default resolution and parameters")
+    print(f"case {case.name}  dim {dim}  resolution {result['resolution']}  N_gas "
+          f"{result['n_gas']}  from {args.snapshot} (t = {result['t_end']:.6g})")
+    _print_metrics(result)
+    if result["gates_not_measured"]:
+        print("not measured from a snapshot: " + ", ".join(result["gates_not_measured"]))
     if args.out:
         print(f"wrote {args.out}/result.json")
     return EXIT_OK if result["passed"] else EXIT_GATE_FAILED

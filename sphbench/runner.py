@@ -34,7 +34,7 @@ def _jsonable(value):
     raise TypeError(f"cannot serialise {type(value).__name__}")
 
 
-def _conservation_errors(initial: dict, final: dict, gravitating: bool = False,
+def conservation_errors(initial: dict, final: dict, gravitating: bool = False,
                          external: bool = False) -> dict:
     """Changes of the totals: energy relative to |E0|, momentum relative to
     sqrt(2 M |E0|).  With gravity |E0| may be near zero for a bound system, so
@@ -168,7 +168,7 @@ def run_case(case: Case, dim: int, resolution: int | None = None, threads: int |
     # Gates hold for the case as catalogued: its default resolution and
     # parameters; a run with overrides is measured but not gated.
     gated = resolution == case.default_resolution(dim) and not overrides
-    conservation = _conservation_errors(sim.initial, sim.conserved(), gravitating(options, sinks),
+    conservation = conservation_errors(sim.initial, sim.conserved(), gravitating(options, sinks),
                                         options.external_potential != "none")
     gates = gate_results(case, dim, metrics, conservation) if gated else []
     n_gas = int(particles.gas.sum())

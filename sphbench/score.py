@@ -28,7 +28,8 @@ import numpy as np
 from sphbench.cases import Case
 from sphbench.core import Particles, PointMasses, Simulation
 from sphbench.problems import family
-from sphbench.runner import gate_results, gravitating, setup_problem, write_json_atomic
+from sphbench.runner import (conservation_errors, gate_results, gravitating, setup_problem,
+                             write_json_atomic)
 
 #: Gas fields every analysis reads, by their names in the layout.
 REQUIRED = ("Coordinates", "Velocities", "Masses", "Density", "InternalEnergy",
@@ -124,17 +125,10 @@ def score(case: Case, snapshot: str | os.PathLike, dim: int, resolution: int | N
         module, params, case.options(params, dim), resolution)
     state = read_state(snapshot, options, dim)
     metrics = module.analyze(state, params)
-    with_gravity = gravitating(options, initial_sinks)
     conservation = {}
-    if not with_gravity:
+    if not gravitating(options, initial_sinks):
         initial = Simulation(initial_particles, options, sinks=initial_sinks).initial
-        final = state.conserved()
-        scale = max(abs(initial["energy"]), 1e-300)
-        conservation["energy_relative"] = (final["energy"] - initial["energy"]) / scale
-        momentum_scale = max(np.sqrt(2.0 * initial["mass"] * scale), 1e-300)
-        for key in final:
-            if key.startswith("momentum_"):
-                conservation[key] = (final[key] - initial[key]) / momentum_scale
+        conservation = conservation_errors(initial, state.conserved())
     gated = resolution == case.default_resolution(dim) and not overrides
     gates = gate_results(case, dim, metrics, conservation) if gated else []
     # Conservation gates of gravitating runs cannot be measured from a snapshot:

@@ -52,7 +52,7 @@ def test_quick_tier(name, dim):
     if closed:
         # A periodic box without boundary particles or gravity conserves
         # momentum exactly: only round-off accumulated over the run may change
-        # it (errors scaled by sqrt(2 M E), see runner._conservation_errors;
+        # it (errors scaled by sqrt(2 M E), see runner.conservation_errors;
         # largest measured 3.1e-12, sr_square at W = 70.7; 3e-17 for Gresho).
         drift = {k: v for k, v in result["conservation"].items() if k.startswith("momentum_")}
         assert all(abs(v) < 1e-10 for v in drift.values()), drift

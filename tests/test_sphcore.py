@@ -10,7 +10,6 @@ particle data bit for bit.
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -19,30 +18,23 @@ import numpy as np
 import pytest
 
 from sphbench.cases import load_case
+from sphbench.codes import CodeError
+from sphbench.codes.sphcore import find_executable
 from sphbench.core import Options, Simulation, max_threads, set_threads
 from sphbench.problems import shock_tube
 from sphbench.snapshot import read_snapshot, write_snapshot
 
-REPO = Path(__file__).resolve().parents[1]
 TIMEOUT = 600
 
 
 def find_sphcore() -> Path | None:
-    """The sphcore executable: $SPHCORE, else the meson build directory, else PATH.
-
-    The build directory comes before PATH because importing sphbench (done
-    above) rebuilds it in an editable install, so it matches the sources;
-    a copy on PATH may be stale.  Among several build directories the most
-    recently built executable wins.
-    """
-    explicit = os.environ.get("SPHCORE")
-    if explicit:
-        return Path(explicit)
-    built = [p for p in REPO.glob("build/*/sphcore") if p.is_file() and os.access(p, os.X_OK)]
-    if built:
-        return max(built, key=lambda p: p.stat().st_mtime)
-    on_path = shutil.which("sphcore")
-    return Path(on_path) if on_path else None
+    """The sphcore executable as its adapter finds it ($SPHCORE, else the
+    newest meson build directory, which importing sphbench rebuilds in an
+    editable install, else PATH), or None."""
+    try:
+        return find_executable()
+    except CodeError:
+        return None
 
 
 SPHCORE = find_sphcore()
