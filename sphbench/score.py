@@ -105,6 +105,18 @@ def read_state(path: str | os.PathLike, options, dim: int) -> SnapshotState:
     return SnapshotState(particles, options, time, sinks or PointMasses.none(ndim))
 
 
+def unscorable(case: Case, dim: int) -> str | None:
+    """Why no snapshot of ``case`` in ``dim`` can be scored, or None."""
+    module = family(case.family)
+    if hasattr(module, "monitor") or hasattr(module, "make_monitor"):
+        return "its analysis needs the run's time series, which a snapshot does not hold"
+    if dim not in case.dims:
+        return f"it has no {dim}-D set-up (only {', '.join(f'{d}-D' for d in sorted(case.dims))})"
+    if case.options(case.parameters, dim).relativistic:
+        return "special-relativistic snapshots are not scored yet"
+    return None
+
+
 def score(case: Case, snapshot: str | os.PathLike, dim: int, resolution: int | None = None,
           overrides: dict | None = None, out_dir: str | os.PathLike | None = None,
           keep_state: bool = False) -> dict:
@@ -114,12 +126,9 @@ def score(case: Case, snapshot: str | os.PathLike, dim: int, resolution: int | N
     overrides = overrides or {}
     params = case.with_overrides(overrides)
     module = family(case.family)
-    if hasattr(module, "monitor") or hasattr(module, "make_monitor"):
-        raise SnapshotError(f"case {case.name!r} is measured on the run's time series, "
-                            f"which a snapshot does not hold: it cannot be scored from one")
-    if dim not in case.dims:
-        raise SnapshotError(f"case {case.name!r} has no {dim}-D set-up; it has "
-                            f"{', '.join(f'{d}-D' for d in sorted(case.dims))}")
+    reason = unscorable(case, dim)
+    if reason:
+        raise SnapshotError(f"case {case.name!r} cannot be scored in {dim}-D: {reason}")
     resolution = case.default_resolution(dim) if resolution is None else int(resolution)
     initial_particles, options, initial_sinks = setup_problem(
         module, params, case.options(params, dim), resolution)

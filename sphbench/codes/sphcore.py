@@ -12,8 +12,8 @@ from pathlib import Path
 
 import sphbench
 from sphbench.cases import Case
-from sphbench.problems import family
 from sphbench.provenance import git_state
+from sphbench.score import unscorable
 
 NAME = "sphcore"
 #: Environment variable naming the executable.
@@ -44,14 +44,9 @@ def find_executable(path: str | None = None) -> Path:
 
 def unsupported(case: Case, dim: int) -> str | None:
     """Why sphcore's run of the case cannot be scored, or None."""
-    module = family(case.family)
-    if hasattr(module, "monitor") or hasattr(module, "make_monitor"):
-        return "its analysis needs the run's time series, which a snapshot does not hold"
     if not float(case.parameters["t_end"]) > 0.0:
         return "t_end = 0: it analyses the initial state, there is nothing to run"
-    if case.options(case.parameters, dim).relativistic:
-        return "special-relativistic snapshots are not scored yet"
-    return None
+    return unscorable(case, dim)
 
 
 def run(case: Case, dim: int, resolution: int, overrides: dict, work: Path, executable: Path,
