@@ -61,7 +61,8 @@ def write_case_artefacts(run_directory: Path, entry: dict) -> Path | None:
         write_snapshot(directory / SNAPSHOT_FILE, state["particles"], state["time"],
                        state["parameters"], state["box"],
                        relativistic=state["parameters"].get("physics") == "special-relativistic",
-                       sinks=state.get("sinks"))
+                       sinks=state.get("sinks"), lower=state.get("lower", (0.0, 0.0, 0.0)),
+                       boundary=state.get("boundary", ("open", "open", "open")))
     return directory
 
 

@@ -125,7 +125,8 @@ def export(case: Case | str, out: str | os.PathLike, dim: int | None = None,
                    "log_file (see README).")
         text = namelist_text(entries, comment)
     record = dict(ic.parameters, case=ic.case.name, dim=ic.dim, resolution=ic.resolution)
-    write_snapshot(out, ic.particles, 0.0, record, ic.box_size, sinks=ic.sinks)
+    write_snapshot(out, ic.particles, 0.0, record, ic.box_size, sinks=ic.sinks,
+                   lower=ic.options.lower, boundary=ic.options.boundary)
     if text is not None:
         namelist.parent.mkdir(parents=True, exist_ok=True)
         _write_atomic(namelist, text)

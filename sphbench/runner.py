@@ -158,7 +158,8 @@ def run_case(case: Case, dim: int, resolution: int | None = None, threads: int |
             path = out / f"snapshot_{len(written):04d}.h5"
             written.append(str(write_snapshot(path, s.particles, s.time, record, box,
                                               relativistic=options.relativistic,
-                                              sinks=s.sinks)))
+                                              sinks=s.sinks, lower=options.lower,
+                                              boundary=options.boundary)))
 
     start = time.perf_counter()
     sim.run(t_end, callback=snapshot, stop_times=tuple(snapshot_times))
@@ -197,7 +198,8 @@ def run_case(case: Case, dim: int, resolution: int | None = None, threads: int |
         final = out / "snapshot_final.h5"
         written.append(str(write_snapshot(final, sim.particles, sim.time, record, box,
                                           relativistic=options.relativistic,
-                                          sinks=sim.sinks)))
+                                          sinks=sim.sinks, lower=options.lower,
+                                          boundary=options.boundary)))
         result["snapshots"] = written
         write_json_atomic(out / "result.json", result)
     result["simulation"] = sim

@@ -75,8 +75,15 @@ def _scalar(value):
 
 def write_snapshot(path: str | os.PathLike, particles: Particles, time: float,
                    parameters: dict, box_size=(1.0, 1.0, 1.0),
-                   relativistic: bool = False, sinks: PointMasses | None = None) -> Path:
+                   relativistic: bool = False, sinks: PointMasses | None = None,
+                   lower=(0.0, 0.0, 0.0), boundary=("open", "open", "open")) -> Path:
     """Write one snapshot atomically; returns the final path.
+
+    The domain, from ``lower`` to ``lower + box_size`` with ``boundary``
+    ("open", "periodic", "wall" per axis), is recorded in ``/Parameters`` as
+    ``lower``, ``upper`` and ``boundary``, the keys under which sphcore
+    records it, so that a reader (e.g. the yt frontend, ``sphbench.yt_frontend``)
+    can place the particles in their box.
 
     ``relativistic``: also the evolved variables of the special-relativistic
     core, ``CanonicalMomentum`` (S, three columns) and ``CanonicalEnergy``
@@ -112,7 +119,10 @@ def write_snapshot(path: str | os.PathLike, particles: Particles, time: float,
                                                                              dtype=np.int32)
             f.create_group("Code").attrs["Code"] = "sphbench"
             group = f.create_group("Parameters")
-            for key, value in sorted(parameters.items()):
+            domain = {"lower": [float(v) for v in lower],
+                      "upper": [float(v) + float(w) for v, w in zip(lower, box_size, strict=True)],
+                      "boundary": [str(b) for b in boundary]}
+            for key, value in sorted({**parameters, **domain}.items()):
                 group.attrs[key] = _attribute(value)
             gas = f.create_group("PartType0")
             gas.create_dataset("Coordinates", data=_pad3(particles.x))

@@ -137,7 +137,8 @@ def run_unit(unit: WorkUnit, report=None) -> dict:
             final_state={"particles": sim.particles, "sinks": sim.sinks, "time": sim.time,
                          "parameters": result["parameters"],
                          "box": tuple(float(hi - lo) for lo, hi in
-                                      zip(sim.options.lower, sim.options.upper, strict=True))},
+                                      zip(sim.options.lower, sim.options.upper, strict=True)),
+                         "lower": sim.options.lower, "boundary": sim.options.boundary},
         )
         order_checks = []
         if study_wanted:
