@@ -14,14 +14,18 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from sphbench.history import IN_PROCESS_CODE
 from sphbench.snapshot import write_snapshot
 
 PROFILES_FILE = "profiles.h5"
 SNAPSHOT_FILE = "snapshot_final.h5"
 
 
-def case_directory(run_directory: Path, case: str, dim: int) -> Path:
-    return Path(run_directory) / f"{case}-{dim}d"
+def case_directory(run_directory: Path, case: str, dim: int, code: str | None = None) -> Path:
+    """``CASE-Dd``, and ``CASE-Dd-CODE`` for a case run by another code than
+    the core in-process."""
+    suffix = f"-{code}" if code and code != IN_PROCESS_CODE else ""
+    return Path(run_directory) / f"{case}-{dim}d{suffix}"
 
 
 def write_case_artefacts(run_directory: Path, entry: dict) -> Path | None:
@@ -29,7 +33,7 @@ def write_case_artefacts(run_directory: Path, entry: dict) -> Path | None:
     an entry without results, e.g. a crashed case)."""
     if "metrics" not in entry:
         return None
-    directory = case_directory(run_directory, entry["case"], entry["dim"])
+    directory = case_directory(run_directory, entry["case"], entry["dim"], entry.get("code"))
     directory.mkdir(parents=True, exist_ok=True)
     temporary = directory / f".{PROFILES_FILE}.tmp{os.getpid()}"
     try:

@@ -160,12 +160,48 @@ def _tier_units(args):
                              f"add --tier nightly")
     if args.jobs < 1:
         raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
-    code = getattr(args, "code", None)
+    codes, paths = _codes(args)
     units = work_units(args.tier, threads=1 if (args.jobs > 1 or args.scheduler) else None,
-                       cases=cases, code=code, code_path=getattr(args, "code_path", None))
-    if code and not units:
-        raise ValueError(f"{code} can run none of the cases asked for")
+                       cases=cases, codes=codes, code_paths=paths)
+    for code in codes:
+        if not any(unit.code_name == code for unit in units):
+            raise ValueError(f"{code} can run none of the cases asked for")
     return units
+
+
+def _codes(args) -> tuple[list[str], dict[str, str]]:
+    """The codes of ``--code A,B`` and their executables from ``--code-path
+    [NAME=]PATH`` (a bare PATH when one code other than sphbench is named)."""
+    from sphbench.codes import adapter
+    from sphbench.history import IN_PROCESS_CODE
+
+    codes = [name for item in (getattr(args, "code", None) or []) for name in item.split(",")
+             if name]
+    for code in codes:
+        if code != IN_PROCESS_CODE:
+            adapter(code)               # an unknown code is an error naming the known ones
+    external = [code for code in codes if code != IN_PROCESS_CODE]
+    paths = {}
+    for item in getattr(args, "code_path", None) or []:
+        name, _, path = item.rpartition("=")
+        if not name:
+            if len(external) != 1:
+                raise ValueError("--code-path PATH needs exactly one code other than "
+                                 f"{IN_PROCESS_CODE} in --code; give NAME=PATH")
+            name = external[0]
+        if name not in external:
+            raise ValueError(f"--code-path {item}: {name} is not among the codes of --code")
+        paths[name] = path
+    return codes, paths
+
+
+def _print_codes(units) -> None:
+    codes = list(dict.fromkeys(unit.code_name for unit in units))
+    for code in codes:
+        if any(unit.code for unit in units if unit.code_name == code):
+            count = sum(unit.code_name == code for unit in units)
+            print(f"{count} (case, dim) run by {code}; the cases its adapter cannot run "
+                  f"are left out (`sphbench run CASE --code {code}` says why)")
 
 
 def _cmd_suite(args) -> int:
@@ -173,9 +209,7 @@ def _cmd_suite(args) -> int:
     from sphbench.suite import public_entry, run_suite, status_counts, summary_markdown
 
     units = _tier_units(args)
-    if args.code:
-        print(f"{len(units)} (case, dim) run by {args.code}; the cases its adapter cannot run "
-              f"are left out (`sphbench run CASE --code {args.code}` says why)")
+    _print_codes(units)
     store = None
     if args.out:
         from sphbench.artefacts import case_directory, write_case_artefacts
@@ -183,8 +217,9 @@ def _cmd_suite(args) -> int:
         def store(entry):
             # Per case: result.json, profiles.h5 and the final snapshot.
             write_case_artefacts(Path(args.out), entry)
-            write_json_atomic(case_directory(Path(args.out), entry["case"], entry["dim"])
-                              / "result.json", public_entry(entry))
+            write_json_atomic(case_directory(Path(args.out), entry["case"], entry["dim"],
+                                             entry.get("code")) / "result.json",
+                              public_entry(entry))
     with _observer(len(units), f"{args.tier} tier") as observer:
         entries = run_suite(args.tier, jobs=args.jobs, scheduler=args.scheduler,
                             observer=observer, units=units, on_entry=store)
@@ -235,6 +270,7 @@ def _cmd_nightly(args) -> int:
     from sphbench.nightly import run_nightly
 
     units = _tier_units(args)
+    _print_codes(units)
     with _history(args, create=True) as history:
         # The report directory is only known once the run has its id.
         with _observer(len(units), f"nightly ({args.tier})") as observer:
@@ -297,44 +333,49 @@ def _cmd_compare(args) -> int:
         run_a, run_b = history.resolve_run(args.run_a), history.resolve_run(args.run_b)
         a = history.metrics_frame(run_a)
         b = history.metrics_frame(run_b)
-        cases_a = history.cases_frame(run_a).set_index(["name", "dim"]).status
-        cases_b = history.cases_frame(run_b).set_index(["name", "dim"]).status
-    merged = a.merge(b, on=["case_name", "dim", "metric"], how="outer", suffixes=("_a", "_b"))
+        cases_a = history.cases_frame(run_a).set_index(["name", "dim", "code"]).status
+        cases_b = history.cases_frame(run_b).set_index(["name", "dim", "code"]).status
+    # A case run by two codes is two cases: each code is compared with itself.
+    merged = a.merge(b, on=["case_name", "dim", "code", "metric"], how="outer",
+                     suffixes=("_a", "_b"))
     print(f"run {run_a} -> run {run_b}")
-    print(f"{'case':<18}{'dim':>4}  {'metric':<30}{'run ' + str(run_a):>14}"
+    print(f"{'case':<18}{'dim':>4}  {'code':<10}{'metric':<30}{'run ' + str(run_a):>14}"
           f"{'run ' + str(run_b):>14}{'change':>10}")
-    for row in merged.sort_values(["case_name", "dim", "metric"]).itertuples(index=False):
+    for row in merged.sort_values(["case_name", "dim", "code", "metric"]).itertuples(
+            index=False):
         value_a = None if math.isnan(row.value_a) else row.value_a
         value_b = None if math.isnan(row.value_b) else row.value_b
         change = relative_change(value_b, value_a)
         text_a = "-" if value_a is None else f"{value_a:.4e}"
         text_b = "-" if value_b is None else f"{value_b:.4e}"
-        print(f"{row.case_name:<18}{row.dim:>4}  {row.metric:<30}{text_a:>14}{text_b:>14}"
+        print(f"{row.case_name:<18}{row.dim:>4}  {row.code:<10}{row.metric:<30}{text_a:>14}"
+              f"{text_b:>14}"
               f"{'' if change is None else f'{100 * change:+.1f}%':>10}")
     changed = [(k, cases_a.get(k), cases_b.get(k)) for k in sorted(set(cases_a.index)
                                                                   | set(cases_b.index))
                if cases_a.get(k) != cases_b.get(k)]
-    for (name, dim), status_a, status_b in changed:
-        print(f"status {name} {dim}D: {status_a or 'absent'} -> {status_b or 'absent'}")
+    for (name, dim, code), status_a, status_b in changed:
+        print(f"status {name} {dim}D ({code}): {status_a or 'absent'} -> "
+              f"{status_b or 'absent'}")
     return EXIT_OK
 
 
 def _cmd_history(args) -> int:
     with _history(args) as history:
-        frame = history.metric_history(args.case, args.metric, dim=args.dim)
+        frame = history.metric_history(args.case, args.metric, dim=args.dim, code=args.code)
     if args.csv:
         print(frame.to_csv(index=False), end="")
         return EXIT_OK
     print(f"{args.case} {args.metric}")
-    print(f"{'run':>5}  {'started (UTC)':<26}{'revision':<10}{'dim':>4}  {'status':<9}"
-          f"{'value':>13}{'gate':>13}")
+    print(f"{'run':>5}  {'started (UTC)':<26}{'revision':<10}{'dim':>4}  {'code':<10}"
+          f"{'status':<9}{'value':>13}{'gate':>13}")
     for row in frame.itertuples(index=False):
         revision = (row.git_revision or "")[:8]
         gate = "" if row.threshold is None or row.threshold != row.threshold \
             else f"{row.threshold:.4e}"
         value = "-" if row.value != row.value else f"{row.value:.4e}"
         print(f"{row.run_id:>5}  {row.started_at:<26}{revision:<10}{row.dim:>4}  "
-              f"{row.status:<9}{value:>13}{gate:>13}")
+              f"{row.code:<10}{row.status:<9}{value:>13}{gate:>13}")
     return EXIT_OK
 
 
@@ -428,12 +469,19 @@ def build_parser() -> argparse.ArgumentParser:
                        help="results history (SQLite) file; default $SPHBENCH_DB, "
                             "else results/history.sqlite")
 
+    def add_code_options(p):
+        p.add_argument("--code", action="append", metavar="NAME[,NAME...]",
+                       help="run the cases with these codes side by side: sphbench (the "
+                            "core in this process, the default) and codes with an adapter "
+                            "(sphcore), whose cases they cannot run are left out and which "
+                            "run no convergence studies")
+        p.add_argument("--code-path", action="append", metavar="[NAME=]PATH",
+                       help="a code's executable (repeatable; default: its environment "
+                            "variable, e.g. $SPHCORE, else where it is built or on PATH)")
+
     suite = sub.add_parser("suite", help="run a tier of the catalogue (no history)")
     add_tier_options(suite)
-    suite.add_argument("--code", metavar="NAME",
-                       help="run the cases with this code's executable (sphcore); the cases "
-                            "its adapter cannot run are left out; no convergence studies")
-    suite.add_argument("--code-path", metavar="PATH", help="the code's executable")
+    add_code_options(suite)
     suite.add_argument("--out", help="directory for summary.json, summary.md and per case "
                                      "result.json, profiles.h5 and the final snapshot")
     suite.set_defaults(handler=_cmd_suite)
@@ -469,6 +517,7 @@ def build_parser() -> argparse.ArgumentParser:
         "nightly", help="suite + store in the history + compare with the baseline + report",
         epilog="exit status: " + "; ".join(f"{code} {text}" for code, text in EXIT_CODES.items()))
     add_tier_options(nightly)
+    add_code_options(nightly)
     add_db_option(nightly)
     nightly.add_argument("--report-dir", metavar="DIR",
                          help="where the report goes (default reports/run-NNNNNN)")
@@ -495,6 +544,8 @@ def build_parser() -> argparse.ArgumentParser:
     history.add_argument("case", metavar="CASE")
     history.add_argument("metric", metavar="METRIC", help="e.g. l1_rho, order_l1_rho")
     history.add_argument("--dim", type=int, choices=(1, 2, 3))
+    history.add_argument("--code", metavar="NAME",
+                         help="only the runs of the case by this code (default: all codes)")
     history.add_argument("--csv", action="store_true", help="CSV instead of a table")
     add_db_option(history)
     history.set_defaults(handler=_cmd_history)

@@ -3,13 +3,14 @@
 Tables
   runs         one row per nightly: times, status, tier, git revision and
                dirty flag, compiler and flags, threads, machine ...
-  cases        one row per (run, case, dim): status, reason, sizes
+  cases        one row per (run, code, case, dim): status, reason, sizes,
+               the code that ran it (sphbench: the core in-process) and its version
   metrics      accuracy metrics (L1 ...), fitted orders and conservation
                errors of a case, with the gate each was held to
   timings      wall times and particle updates per second of a case
   convergence  L1 errors at each resolution of a convergence study
   comparisons  each metric of a run against the baseline of its time
-  baselines    the accepted value of each (case, dim, metric)
+  baselines    the accepted value of each (code, case, dim, metric)
   acceptances  the log of `sphbench accept`
 
 Every change is one transaction: a run row when a nightly starts, one
@@ -24,6 +25,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import sqlite3
 from contextlib import contextmanager
 from datetime import UTC, datetime
@@ -33,9 +35,20 @@ import pandas as pd
 
 DB_ENVIRONMENT_VARIABLE = "SPHBENCH_DB"
 DEFAULT_DB = Path("results") / "history.sqlite"
-SCHEMA_VERSION = 2
-#: Columns added after version 1: (table, column, type), applied by ALTER TABLE.
-MIGRATIONS = {2: [("cases", "parameters", "TEXT")]}
+SCHEMA_VERSION = 3
+#: The code that ran a case when none is named: the core in this process
+#: (sphbench.codes.IN_PROCESS).
+IN_PROCESS_CODE = "sphbench"
+#: What each schema version changed, applied in order to an older file:
+#: statements, or ("rebuild", table) for a table whose keys changed, which
+#: SQLite can only alter by copying it into the table of SCHEMA (its columns
+#: that the old one lacks take their defaults).
+MIGRATIONS = {
+    2: ["ALTER TABLE cases ADD COLUMN parameters TEXT"],
+    # The code that ran each case: one run may hold several codes side by
+    # side, and each code has its own baselines.
+    3: [("rebuild", "cases"), ("rebuild", "baselines")],
+}
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
@@ -74,7 +87,9 @@ CREATE TABLE IF NOT EXISTS cases (
     threads INTEGER,
     artefacts TEXT,
     parameters TEXT,
-    UNIQUE (run_id, name, dim)
+    code TEXT NOT NULL DEFAULT 'sphbench',
+    code_version TEXT,
+    UNIQUE (run_id, code, name, dim)
 );
 CREATE TABLE IF NOT EXISTS metrics (
     case_id INTEGER NOT NULL REFERENCES cases (case_id) ON DELETE CASCADE,
@@ -113,13 +128,14 @@ CREATE TABLE IF NOT EXISTS comparisons (
     PRIMARY KEY (case_id, metric)
 );
 CREATE TABLE IF NOT EXISTS baselines (
+    code TEXT NOT NULL DEFAULT 'sphbench',
     name TEXT NOT NULL,
     dim INTEGER NOT NULL,
     metric TEXT NOT NULL,
     value REAL,
     run_id INTEGER NOT NULL REFERENCES runs (run_id),
     accepted_at TEXT NOT NULL,
-    PRIMARY KEY (name, dim, metric)
+    PRIMARY KEY (code, name, dim, metric)
 );
 CREATE TABLE IF NOT EXISTS acceptances (
     acceptance_id INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -176,6 +192,29 @@ def _pid_alive(pid: int | None) -> bool:
     return True
 
 
+def _table_definition(table: str) -> str:
+    """The CREATE TABLE statement of ``table`` in SCHEMA."""
+    match = re.search(rf"CREATE TABLE IF NOT EXISTS {table} \((.*?)\n\);", SCHEMA, re.S)
+    return f"CREATE TABLE {{name}} ({match.group(1)}\n)"
+
+
+def _migrate(db, change) -> None:
+    """Apply one entry of MIGRATIONS inside the open transaction ``db``."""
+    if isinstance(change, str):
+        db.execute(change)
+        return
+    _, table = change
+    kept = [row[1] for row in db.execute(f"PRAGMA table_info({table})").fetchall()]
+    db.execute(_table_definition(table).format(name=f"{table}_new"))
+    columns = ", ".join(kept)
+    db.execute(f"INSERT INTO {table}_new ({columns}) SELECT {columns} FROM {table}")
+    db.execute(f"DROP TABLE {table}")
+    db.execute(f"ALTER TABLE {table}_new RENAME TO {table}")
+    for statement in SCHEMA.split(";"):     # the table's indexes
+        if "CREATE INDEX" in statement and f" ON {table} " in statement:
+            db.execute(statement)
+
+
 class History:
     """A results history file; create it on first use."""
 
@@ -187,22 +226,30 @@ class History:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.connection = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
         self.connection.row_factory = sqlite3.Row
-        self.connection.execute("PRAGMA foreign_keys = ON")
         self.connection.execute("PRAGMA synchronous = FULL")
+        # Foreign keys are off while tables are rebuilt (dropping the old
+        # table must not cascade into its dependants), on for everything else.
+        self.connection.execute("PRAGMA foreign_keys = OFF")
         with self.transaction() as db:
-            for statement in SCHEMA.split(";"):
-                if statement.strip():
-                    db.execute(statement)
             version = db.execute("PRAGMA user_version").fetchone()[0]
             if version > SCHEMA_VERSION:
                 raise HistoryError(f"{self.path} has schema version {version}, newer than "
                                    f"this sphbench ({SCHEMA_VERSION})")
-            if version == 0:            # a new file: the tables above are current
-                version = SCHEMA_VERSION
-            for step in range(version + 1, SCHEMA_VERSION + 1):
-                for table, column, kind in MIGRATIONS[step]:
-                    db.execute(f"ALTER TABLE {table} ADD COLUMN {column} {kind}")
+            fresh = version == 0 and not db.execute(
+                "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'runs'").fetchone()
+            for statement in SCHEMA.split(";"):
+                if statement.strip():
+                    db.execute(statement)
+            if not fresh:
+                for step in range(max(version, 1) + 1, SCHEMA_VERSION + 1):
+                    for change in MIGRATIONS[step]:
+                        _migrate(db, change)
+                problems = db.execute("PRAGMA foreign_key_check").fetchall()
+                if problems:
+                    raise HistoryError(f"{self.path}: migration left dangling references "
+                                       f"({len(problems)} rows)")
             db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+        self.connection.execute("PRAGMA foreign_keys = ON")
 
     @property
     def artefacts_root(self) -> Path:
@@ -275,14 +322,15 @@ class History:
         with self.transaction() as db:
             cursor = db.execute(
                 "INSERT INTO cases (run_id, name, dim, family, description, status, reason, "
-                "resolution, n_gas, n_particles, steps, threads, artefacts, parameters) "
-                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "resolution, n_gas, n_particles, steps, threads, artefacts, parameters, code, "
+                "code_version) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (run_id, entry["case"], entry["dim"], entry.get("family"),
                  entry.get("description"), entry["status"], entry.get("reason"),
                  entry.get("resolution"), entry.get("n_gas"), entry.get("n_particles"),
                  entry.get("steps"), entry.get("threads"), artefacts,
                  json.dumps(entry["parameters"], sort_keys=True, default=_plain)
-                 if entry.get("parameters") is not None else None))
+                 if entry.get("parameters") is not None else None,
+                 entry.get("code") or IN_PROCESS_CODE, entry.get("code_version")))
             case_id = cursor.lastrowid
             gates = {g["metric"]: g for g in entry.get("gates", [])}
             rows = []
@@ -330,14 +378,15 @@ class History:
     # --- baselines ----------------------------------------------------------------
 
     def accept(self, run_id: int, case: str | None = None) -> int:
-        """Make the metrics of ``run_id`` (of one case, or all) the baseline.
+        """Make the metrics of ``run_id`` (of one case, or all) the baseline
+        of the code that ran each case.
 
         Cases that errored have no metrics and keep their previous baseline."""
         run = self.run(run_id)
         if run["status"] != "complete":
             raise HistoryError(f"run {run_id} is {run['status']}; only a complete run "
                                f"can become the baseline")
-        query = ("SELECT c.name, c.dim, m.name AS metric, m.value FROM metrics m "
+        query = ("SELECT c.code, c.name, c.dim, m.name AS metric, m.value FROM metrics m "
                  "JOIN cases c USING (case_id) WHERE c.run_id = ? AND c.status != 'error'")
         params: list = [run_id]
         if case is not None:
@@ -350,19 +399,21 @@ class History:
         with self.transaction() as db:
             rows = db.execute(query, params).fetchall()
             db.executemany(
-                "INSERT INTO baselines VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT (name, dim, metric) "
+                "INSERT INTO baselines (code, name, dim, metric, value, run_id, accepted_at) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (code, name, dim, metric) "
                 "DO UPDATE SET value = excluded.value, run_id = excluded.run_id, "
                 "accepted_at = excluded.accepted_at",
-                [(r["name"], r["dim"], r["metric"], r["value"], run_id, accepted_at)
+                [(r["code"], r["name"], r["dim"], r["metric"], r["value"], run_id, accepted_at)
                  for r in rows])
             db.execute("INSERT INTO acceptances (run_id, case_name, accepted_at, "
                        "metrics_accepted) VALUES (?, ?, ?, ?)",
                        (run_id, case, accepted_at, len(rows)))
         return len(rows)
 
-    def baselines(self) -> dict[tuple[str, int, str], dict]:
+    def baselines(self) -> dict[tuple[str, str, int, str], dict]:
+        """The accepted values by (code, case, dim, metric)."""
         rows = self.connection.execute("SELECT * FROM baselines").fetchall()
-        return {(r["name"], r["dim"], r["metric"]): dict(r) for r in rows}
+        return {(r["code"], r["name"], r["dim"], r["metric"]): dict(r) for r in rows}
 
     # --- reading ------------------------------------------------------------------
 
@@ -410,7 +461,7 @@ class History:
         where = "WHERE c.run_id = ?" if run_id is not None else ""
         return self.frame(
             "SELECT c.run_id, r.started_at, r.git_revision, r.status AS run_status, "
-            "c.case_id, c.name AS case_name, c.dim, c.status, m.name AS metric, m.kind, "
+            "c.case_id, c.name AS case_name, c.dim, c.code, c.status, m.name AS metric, m.kind, "
             "m.value, m.gate, m.threshold, m.gate_passed, m.xfail FROM metrics m "
             "JOIN cases c USING (case_id) JOIN runs r USING (run_id) "
             f"{where} ORDER BY c.run_id, c.case_id, m.name",
@@ -419,25 +470,27 @@ class History:
     def timings_frame(self, run_id: int | None = None) -> pd.DataFrame:
         where = "WHERE c.run_id = ?" if run_id is not None else ""
         frame = self.frame(
-            "SELECT c.run_id, c.case_id, c.name AS case_name, c.dim, c.n_gas, c.steps, "
+            "SELECT c.run_id, c.case_id, c.name AS case_name, c.dim, c.code, c.n_gas, c.steps, "
             "c.threads, t.name AS timing, t.value FROM timings t JOIN cases c USING (case_id) "
             f"{where} ORDER BY c.run_id, c.case_id", () if run_id is None else (run_id,))
         return frame
 
     def comparisons_frame(self, run_id: int) -> pd.DataFrame:
         return self.frame(
-            "SELECT c.name AS case_name, c.dim, k.* FROM comparisons k "
+            "SELECT c.name AS case_name, c.dim, c.code, k.* FROM comparisons k "
             "JOIN cases c USING (case_id) WHERE c.run_id = ? ORDER BY c.case_id, k.metric",
             (run_id,))
 
     def convergence_frame(self, run_id: int) -> pd.DataFrame:
         return self.frame(
-            "SELECT c.name AS case_name, c.dim, v.resolution, v.metric, v.value "
+            "SELECT c.name AS case_name, c.dim, c.code, v.resolution, v.metric, v.value "
             "FROM convergence v JOIN cases c USING (case_id) WHERE c.run_id = ? "
             "ORDER BY c.case_id, v.metric, v.resolution", (run_id,))
 
-    def metric_history(self, case: str, metric: str, dim: int | None = None) -> pd.DataFrame:
-        """A metric of a case over all runs (newest last); HistoryError when unknown."""
+    def metric_history(self, case: str, metric: str, dim: int | None = None,
+                       code: str | None = None) -> pd.DataFrame:
+        """A metric of a case over all runs (newest last), of one code or all;
+        HistoryError when unknown."""
         dims = [r[0] for r in self.connection.execute(
             "SELECT DISTINCT dim FROM cases WHERE name = ? ORDER BY dim", (case,))]
         if not dims:
@@ -451,11 +504,17 @@ class History:
         frame = self.metrics_frame()
         frame = frame[(frame.case_name == case) & ((frame.dim == dim) if dim is not None
                                                    else True)]
+        if code is not None:
+            codes = sorted(set(frame.code))
+            if code not in codes:
+                raise HistoryError(f"the history holds case {case!r} run by "
+                                   f"{', '.join(codes)} only, not by {code}")
+            frame = frame[frame.code == code]
         if metric not in set(frame.metric):
             raise HistoryError(f"case {case!r} has no metric {metric!r}; it has: "
                                f"{', '.join(sorted(set(frame.metric)))}")
-        columns = ["run_id", "started_at", "git_revision", "run_status", "dim", "status",
-                   "value", "threshold"]
+        columns = ["run_id", "started_at", "git_revision", "run_status", "dim", "code",
+                   "status", "value", "threshold"]
         return frame[frame.metric == metric][columns].reset_index(drop=True)
 
     def row_counts(self) -> dict[str, int]:

@@ -70,7 +70,8 @@ def verdict(value: float | None, baseline: float | None, tolerance: Tolerance) -
 
 
 def compare_run(history, run_id: int) -> list[dict]:
-    """Every metric of the run's cases against the current baselines."""
+    """Every metric of the run's cases against the current baselines of the
+    code that ran each case."""
     from sphbench.cases import CaseError, load_case
     from sphbench.problems import family
 
@@ -88,10 +89,12 @@ def compare_run(history, run_id: int) -> list[dict]:
                 case_settings[row.case_name] = ({}, {})  # a case no longer in the catalogue
         case_regression, family_regression = case_settings[row.case_name]
         tolerance = tolerance_for(row.metric, row.kind, case_regression, family_regression)
-        base = baselines.get((row.case_name, row.dim, row.metric))
+        # Each code is held to its own baseline.
+        base = baselines.get((row.code, row.case_name, row.dim, row.metric))
         value = None if row.value is None or math.isnan(row.value) else float(row.value)
         baseline_value = base["value"] if base else None
         out.append({"case_id": int(row.case_id), "case": row.case_name, "dim": int(row.dim),
+                    "code": row.code,
                     "metric": row.metric, "kind": row.kind, "value": value,
                     "baseline_value": baseline_value,
                     "baseline_run_id": base["run_id"] if base else None,

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sphbench.cases import catalogue, load_case
+from sphbench.history import IN_PROCESS_CODE
 from sphbench.problems import family
 from sphbench.processes import end_with_parent
 
@@ -55,27 +56,43 @@ class WorkUnit:
     code_path: str | None = None
 
     @property
+    def code_name(self) -> str:
+        return self.code or IN_PROCESS_CODE
+
+    @property
     def key(self) -> str:
-        return f"{self.case}-{self.dim}d"
+        return f"{self.case}-{self.dim}d" + (f"-{self.code}" if self.code else "")
 
 
 def work_units(tier: str = "quick", threads: int | None = None, cases=None,
-               code: str | None = None, code_path: str | None = None) -> list[WorkUnit]:
-    """The (case, dim) pairs of ``tier``; ``cases`` defaults to the whole
+               codes=None, code_paths: dict | None = None) -> list[WorkUnit]:
+    """The (case, dim) pairs of ``tier`` for each of ``codes`` (default: the
+    core in-process, ``sphbench``); ``cases`` defaults to the whole
     catalogue, of which the quick tier leaves out the nightly-only cases.
-    With ``code``, the (case, dim) pairs its adapter cannot run are left out."""
+    For a code run by an adapter (``code_paths``: its executable, by code
+    name), the (case, dim) pairs the adapter cannot run are left out."""
     if tier not in TIERS:
         raise ValueError(f"unknown tier {tier!r}; known: {', '.join(TIERS)}")
     cases = catalogue() if cases is None else cases
-    units = [WorkUnit(case.name, str(case.path), dim, tier, threads, code, code_path)
-             for case in cases if tier == "nightly" or case.tier == "quick"
-             for dim in sorted(case.dims)]
-    if code is not None:
-        from sphbench.codes import adapter
-        module = adapter(code)
-        by_name = {case.name: case for case in cases}
-        units = [u for u in units if module.unsupported(by_name[u.case], u.dim) is None]
-    return units
+    codes = [IN_PROCESS_CODE] if not codes else list(dict.fromkeys(codes))
+    code_paths = code_paths or {}
+    units = []
+    for code in codes:
+        if code == IN_PROCESS_CODE:
+            supported, code, path = (lambda case, dim: True), None, None
+        else:
+            from sphbench.codes import adapter
+            module = adapter(code)
+            path = code_paths.get(code)
+
+            def supported(case, dim, module=module):
+                return module.unsupported(case, dim) is None
+        units += [WorkUnit(case.name, str(case.path), dim, tier, threads, code, path)
+                  for case in cases if tier == "nightly" or case.tier == "quick"
+                  for dim in sorted(case.dims) if supported(case, dim)]
+    # Catalogue order, the codes of one case side by side.
+    order = {(case.name, dim): i for i, case in enumerate(cases) for dim in sorted(case.dims)}
+    return sorted(units, key=lambda u: order[(u.case, u.dim)])
 
 
 def _history_arrays(history: list[dict]) -> dict[str, np.ndarray]:
@@ -97,8 +114,8 @@ def run_unit(unit: WorkUnit, report=None) -> dict:
     from sphbench.convergence import converge
     from sphbench.runner import run_case
 
-    entry = {"case": unit.case, "dim": unit.dim, "tier": unit.tier, "pid": os.getpid(),
-             "host": platform.node()}
+    entry = {"case": unit.case, "dim": unit.dim, "code": unit.code_name, "tier": unit.tier,
+             "pid": os.getpid(), "host": platform.node()}
     start = time.perf_counter()
     try:
         case = load_case(unit.case_path)
@@ -117,7 +134,7 @@ def run_unit(unit: WorkUnit, report=None) -> dict:
             study_wanted = False
             result = run_with_code(case, unit.dim, unit.code, threads=unit.threads,
                                    executable=unit.code_path, keep_state=True)
-            entry.update(code=unit.code, code_version=result["code_version"])
+            entry["code_version"] = result["code_version"]
         else:
             result = run_case(case, unit.dim, threads=unit.threads, progress=quick_progress)
         sim = result.pop("simulation")
@@ -206,8 +223,8 @@ def _died(unit: WorkUnit, exitcode: int | None) -> dict:
             cause = f"killed by signal {-exitcode}"
     else:
         cause = f"exit status {exitcode}"
-    return {"case": unit.case, "dim": unit.dim, "tier": unit.tier, "status": "error",
-            "reason": f"worker process died ({cause}) before reporting a result",
+    return {"case": unit.case, "dim": unit.dim, "code": unit.code_name, "tier": unit.tier,
+            "status": "error", "reason": f"worker process died ({cause}) before reporting a result",
             "wall_time_s": 0.0}
 
 
@@ -280,7 +297,8 @@ def _run_dask(units: list[WorkUnit], address: str, observer) -> dict[str, dict]:
             try:
                 entry = future.result()
             except Exception as error:  # e.g. KilledWorker after repeated crashes
-                entry = {"case": unit.case, "dim": unit.dim, "tier": unit.tier,
+                entry = {"case": unit.case, "dim": unit.dim, "code": unit.code_name,
+                         "tier": unit.tier,
                          "status": "error", "wall_time_s": 0.0,
                          "reason": f"dask task failed: {type(error).__name__}: {error}"}
             results[unit.key] = entry
@@ -336,14 +354,15 @@ def status_counts(entries: list[dict]) -> dict[str, int]:
 
 
 def summary_markdown(entries: list[dict]) -> str:
-    lines = ["| case | dim | status | N_gas | steps | wall s | gates |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| case | dim | code | status | N_gas | steps | wall s | gates |",
+             "|---|---|---|---|---|---|---|---|"]
     for e in entries:
         if e["status"] == "error":
             gates = e["reason"].replace("|", "/")
         else:
             gates = ", ".join(f"{g['metric']} {g['value']:.3e} <= {g['threshold']:.3e}"
                               f"{'' if g['passed'] else ' MISSED'}" for g in e["gates"])
-        lines.append(f"| {e['case']} | {e['dim']} | {e['status']} | {e.get('n_gas', '')} | "
+        lines.append(f"| {e['case']} | {e['dim']} | {e.get('code', IN_PROCESS_CODE)} | "
+                     f"{e['status']} | {e.get('n_gas', '')} | "
                      f"{e.get('steps', '')} | {e['wall_time_s']:.1f} | {gates} |")
     return "\n".join(lines) + "\n"

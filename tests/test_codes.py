@@ -11,6 +11,7 @@ import pytest
 
 from sphbench.cases import load_case
 from sphbench.codes import CodeError, adapter, run_with_code
+from sphbench.history import History
 from sphbench.runner import run_case
 from test_sphcore import SPHCORE
 
@@ -84,3 +85,61 @@ def test_suite_through_sphcore(tmp_path):
     entry = entries[("sine_advection", 1)]
     assert entry["status"] == "passed" and entry["code"] == "sphcore"
     assert entry["metrics"] == python["metrics"]
+
+
+TUBE = """name = "tube"
+family = "shock_tube"
+description = "Tiny Sod tube"
+[parameters]
+t_end = 0.05
+[dim.1]
+resolution = 160
+gate.l1_rho = { max = 1.0 }
+"""
+
+
+@needs_sphcore
+def test_nightly_runs_two_codes_side_by_side(tmp_path):
+    """`nightly --code sphbench,sphcore`: both codes' cases in one run of the
+    history, each compared with its own baseline, and the report's table of
+    the codes side by side with the speed ratio and the overlaid profiles."""
+    (tmp_path / "cases").mkdir()
+    (tmp_path / "cases" / "tube.toml").write_text(TUBE)
+    env = dict(os.environ, SPHBENCH_CASES=str(tmp_path / "cases"),
+               SPHBENCH_DB=str(tmp_path / "history.sqlite"))
+    args = ("nightly", "--code", "sphbench,sphcore", "--code-path", f"sphcore={SPHCORE}",
+            "--no-pdf")
+    first = _cli(*args, "--report-dir", str(tmp_path / "report1"), env=env)
+    assert first.returncode == 0, first.stdout + first.stderr
+    assert "1 (case, dim) run by sphcore" in first.stdout
+    with History(tmp_path / "history.sqlite") as history:
+        cases = history.cases_frame(1).set_index("code")
+        assert sorted(cases.index) == ["sphbench", "sphcore"]
+        assert cases.loc["sphcore", "code_version"] and cases.loc["sphbench", "status"] == "passed"
+        metrics = history.metrics_frame(1)
+        values = metrics[metrics.metric == "l1_rho"].set_index("code").value
+        assert values["sphbench"] == values["sphcore"]    # the same Fortran, bit for bit
+        assert history.accept(1) > 0
+        assert {key[0] for key in history.baselines()} == {"sphbench", "sphcore"}
+    html = (tmp_path / "report1" / "index.html").read_text()
+    section = html[html.index('<section id="codes"'):]
+    section = section[:section.index("</section>")]
+    assert "<th>sphbench</th><th>sphcore</th>" in section and "x)" in section
+    assert (tmp_path / "report1" / "figures" / "case-tube-1d-codes.png").is_file()
+    second = _cli(*args, "--no-report", env=env)
+    assert second.returncode == 0, second.stdout + second.stderr
+    with History(tmp_path / "history.sqlite") as history:
+        verdicts = history.comparisons_frame(2)
+        assert set(verdicts.verdict) == {"unchanged"}
+        assert set(verdicts.code) == {"sphbench", "sphcore"}
+        assert all(verdicts.baseline_run_id == 1)
+
+
+@pytest.mark.parametrize("args,message", [
+    (("--code", "gadget"), "unknown code 'gadget'"),
+    (("--code", "sphbench", "--code-path", "/x"), "needs exactly one code other than sphbench"),
+    (("--code", "sphcore", "--code-path", "swift=/x"), "swift is not among the codes"),
+])
+def test_code_options_are_checked(args, message):
+    result = _cli("suite", "--cases", "sod", *args)
+    assert result.returncode == 2 and message in result.stderr, result.stderr

@@ -198,7 +198,7 @@ def test_a_version_1_history_is_migrated(tmp_path):
         connection.execute("ALTER TABLE cases DROP COLUMN parameters")
         connection.execute("PRAGMA user_version = 1")
     with History(db) as history:
-        assert history.connection.execute("PRAGMA user_version").fetchone()[0] == 2
+        assert history.connection.execute("PRAGMA user_version").fetchone()[0] == 3
         run_id = history.begin_run("quick", PROVENANCE, 1, None)
         history.record_case(run_id, dict(_entry(), parameters={"kernel": "M6"}))
         assert history.cases_frame(run_id).parameters.iloc[0] == '{"kernel": "M6"}'
@@ -206,3 +206,73 @@ def test_a_version_1_history_is_migrated(tmp_path):
         connection.execute("PRAGMA user_version = 99")
     with pytest.raises(HistoryError, match="newer than this sphbench"):
         History(db)
+
+
+# The two tables whose keys version 3 changed, as version 2 wrote them.
+VERSION_2_TABLES = """
+CREATE TABLE cases (
+    case_id INTEGER PRIMARY KEY AUTOINCREMENT,
+    run_id INTEGER NOT NULL REFERENCES runs (run_id) ON DELETE CASCADE,
+    name TEXT NOT NULL, dim INTEGER NOT NULL, family TEXT, description TEXT,
+    status TEXT NOT NULL CHECK (status IN ('passed', 'xfailed', 'failed', 'error')),
+    reason TEXT, resolution INTEGER, n_gas INTEGER, n_particles INTEGER, steps INTEGER,
+    threads INTEGER, artefacts TEXT, parameters TEXT, UNIQUE (run_id, name, dim));
+CREATE TABLE baselines (
+    name TEXT NOT NULL, dim INTEGER NOT NULL, metric TEXT NOT NULL, value REAL,
+    run_id INTEGER NOT NULL REFERENCES runs (run_id), accepted_at TEXT NOT NULL,
+    PRIMARY KEY (name, dim, metric));
+"""
+
+
+def test_a_version_2_history_is_migrated_with_its_data(tmp_path):
+    """Version 3 records the code of each case and keys the baselines by code:
+    the rows of a version-2 file are kept (run by the core in-process), their
+    metrics still belong to them, and the baselines still hold."""
+    db = tmp_path / "h.sqlite"
+    with History(db) as history:
+        first = _complete_run(history, _entry(), _entry("noh", 2))
+        history.accept(first)
+        second = _complete_run(history, _entry(l1_rho=0.02))
+        metrics_before = history.metrics_frame().drop(columns="code")
+        baselines_before = {key[1:]: row["value"] for key, row in history.baselines().items()}
+    with sqlite3.connect(db) as connection:       # rewrite the two tables as version 2 had them
+        connection.execute("PRAGMA foreign_keys = OFF")
+        rows = connection.execute("SELECT case_id, run_id, name, dim, family, description, "
+                                  "status, reason, resolution, n_gas, n_particles, steps, "
+                                  "threads, artefacts, parameters FROM cases").fetchall()
+        accepted = connection.execute("SELECT name, dim, metric, value, run_id, accepted_at "
+                                      "FROM baselines").fetchall()
+        connection.execute("DROP TABLE cases")
+        connection.execute("DROP TABLE baselines")
+        connection.executescript(VERSION_2_TABLES)
+        connection.executemany(f"INSERT INTO cases VALUES ({', '.join('?' * 15)})", rows)
+        connection.executemany("INSERT INTO baselines VALUES (?, ?, ?, ?, ?, ?)", accepted)
+        connection.execute("PRAGMA user_version = 2")
+    with History(db) as history:
+        assert history.connection.execute("PRAGMA user_version").fetchone()[0] == 3
+        assert history.integrity() == "ok"
+        assert set(history.cases_frame().code) == {"sphbench"}
+        assert history.metrics_frame().drop(columns="code").equals(metrics_before)
+        assert {key[1:]: row["value"] for key, row in history.baselines().items()} == \
+            baselines_before
+        assert all(key[0] == "sphbench" for key in history.baselines())
+        # The comparison of a new run still finds its baseline ...
+        third = _complete_run(history, _entry(l1_rho=0.02))
+        verdicts = history.comparisons_frame(third).set_index("metric").verdict
+        assert verdicts["l1_rho"] == "regressed"
+        # ... another code's case in the same run is a case of its own, with no
+        # baseline yet, and can be accepted beside the core's.
+        fourth = _complete_run(history, _entry(), dict(_entry(), code="sphcore",
+                                                       code_version="sphcore 0.1"))
+        frame = history.comparisons_frame(fourth)
+        assert set(frame[frame.code == "sphcore"].verdict) == {"new"}
+        assert set(frame[frame.code == "sphbench"].verdict) == {"unchanged"}
+        history.accept(fourth)
+        assert ("sphcore", "sod", 1, "l1_rho") in history.baselines()
+        # Deleting a run still removes its cases and metrics (the references
+        # survived the rebuild).
+        history.connection.execute("DELETE FROM runs WHERE run_id = ?", (second,))
+        assert second not in set(history.metrics_frame().run_id)
+    with pytest.raises(HistoryError, match="run by sphbench, sphcore only, not by gadget"):
+        with History(db) as history:
+            history.metric_history("sod", "l1_rho", code="gadget")

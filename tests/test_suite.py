@@ -32,7 +32,7 @@ def test_suite_records_failures_and_goes_on(tmp_path):
     assert status == {"crash": "error", "missed": "failed", "good": "passed"}
     crash = next(e for e in summary["entries"] if e["case"] == "crash")
     assert "time step collapse" in crash["reason"]
-    assert (out / "summary.md").read_text().count("| good | 1 | passed |") == 1
+    assert (out / "summary.md").read_text().count("| good | 1 | sphbench | passed |") == 1
     assert (out / "good-1d" / "result.json").is_file()
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 from jinja2 import Environment, FileSystemLoader, StrictUndefined
 
 from sphbench.artefacts import read_profiles
-from sphbench.history import History, now_utc
+from sphbench.history import IN_PROCESS_CODE, History, now_utc
 from sphbench.regress import relative_change
 from sphbench.report import figures
 
@@ -70,8 +70,64 @@ def _percent(value) -> str:
     return f"{100.0 * value:+.1f} %"
 
 
-def _anchor(case: str, dim: int) -> str:
-    return f"case-{case}-{dim}d".replace(" ", "-")
+def _anchor(case: str, dim: int, code: str = IN_PROCESS_CODE) -> str:
+    suffix = "" if code == IN_PROCESS_CODE else f"-{code}"
+    return f"case-{case}-{dim}d{suffix}".replace(" ", "-")
+
+
+def _label(case: str, dim: int, code: str = IN_PROCESS_CODE) -> str:
+    return f"{case} {dim}D" + ("" if code == IN_PROCESS_CODE else f" ({code})")
+
+
+def _code_comparison(cases, metrics, timings, history: History, figure_dir: Path) -> dict | None:
+    """The cases of the run that more than one code ran, side by side: the
+    gated accuracy metrics, particle updates per second (and their ratio to
+    the first code's, all measured in this run on this machine) and the
+    particle profiles of every code overlaid on the exact solution."""
+    codes = sorted(set(cases.code), key=lambda c: (c != IN_PROCESS_CODE, c))
+    if len(codes) < 2:
+        return None
+    speed = timings[timings.timing == "particle_updates_per_s"].set_index("case_id").value
+    blocks = []
+    for (name, dim), group in cases.groupby(["name", "dim"], sort=False):
+        by_code = {row.code: row for row in group.itertuples(index=False)}
+        present = [c for c in codes if c in by_code]
+        if len(present) < 2:
+            continue
+        mine = metrics[metrics.case_id.isin([by_code[c].case_id for c in present])]
+        gated = sorted(set(mine[mine.gate.notna() & (mine.kind == "accuracy")].metric))
+        rows = []
+        for metric in gated:
+            values = []
+            for code in present:
+                found = mine[(mine.case_id == by_code[code].case_id) & (mine.metric == metric)]
+                value = float(found.value.iloc[0]) if not found.empty else None
+                values.append(None if _missing(value) else value)
+            rows.append({"metric": metric, "cells": values})
+        updates = [None if _missing(speed.get(by_code[c].case_id)) else
+                   float(speed.get(by_code[c].case_id)) for c in present]
+        first = updates[0]
+        ratios = [None if u is None or not first else u / first for u in updates]
+        block = {"case": name, "dim": dim, "codes": present,
+                 "statuses": [by_code[c].status for c in present], "rows": rows,
+                 "updates": updates, "ratios": ratios, "figures": []}
+        profiles = {}
+        for code in present:
+            artefacts = by_code[code].artefacts
+            if isinstance(artefacts, str):
+                stored = read_profiles(history.path.parent / artefacts)["profiles"]
+                if stored:
+                    profiles[code] = stored
+        if len(profiles) >= 2:
+            path = figures.code_profiles_figure(
+                profiles, f"{name} {dim}D: codes against the exact solution",
+                figure_dir / f"{_anchor(name, dim)}-codes.png")
+            if path:
+                block["figures"].append({"src": f"figures/{path.name}",
+                                         "caption": "Particle profiles of each code at the end "
+                                         "time, overlaid on the exact solution."})
+        blocks.append(block)
+    return {"codes": codes, "blocks": blocks} if blocks else None
 
 
 def _scheme_of(stored_parameters: str | None) -> tuple | None:
@@ -180,7 +236,7 @@ def build_context(history: History, run_id: int, directory: Path,
 
     summary, sections = [], []
     for case in cases.itertuples(index=False):
-        anchor = _anchor(case.name, case.dim)
+        anchor = _anchor(case.name, case.dim, case.code)
         rows = []
         for m in _with_none(metrics[metrics.case_id == case.case_id]).itertuples(index=False):
             comparison = compared.get((case.case_id, m.metric))
@@ -198,13 +254,14 @@ def build_context(history: History, run_id: int, directory: Path,
         regressed = [r["metric"] for r in rows if r["verdict"] == "regressed"]
         gated = [r for r in rows if r["gate"] is not None]
         summary.append({"anchor": anchor, "case": case.name, "dim": case.dim,
+                        "code": case.code,
                         "status": case.status, "reason": case.reason or "",
                         "regressed": regressed,
                         "has_baseline": any(r["baseline"] is not None for r in rows),
                         "gated": gated})
 
         figure_list = []
-        label = f"{case.name} {case.dim}D"
+        label = _label(case.name, case.dim, case.code)
         stored = (read_profiles(history.path.parent / case.artefacts)
                   if isinstance(case.artefacts, str) else None)
         if stored:
@@ -218,7 +275,7 @@ def build_context(history: History, run_id: int, directory: Path,
             if path:
                 figure_list.append({"path": path, "caption": "Per-step record of the run."})
         study = convergence[(convergence.case_name == case.name)
-                            & (convergence.dim == case.dim)]
+                            & (convergence.dim == case.dim) & (convergence.code == case.code)]
         if not study.empty:
             from sphbench.cases import CaseError, load_case
             try:
@@ -238,12 +295,13 @@ def build_context(history: History, run_id: int, directory: Path,
                                     "spacing (log-log): points, least-squares fit (solid) and "
                                     "the theoretical order (dotted)."})
         past = all_metrics[(all_metrics.case_name == case.name) & (all_metrics.dim == case.dim)
-                           & all_metrics.gate.notna()]
+                           & (all_metrics.code == case.code) & all_metrics.gate.notna()]
         if past.run_id.nunique() >= 1 and not past.empty:
             path = figures.trend_figure(
                 past[["run_id", "metric", "value"]], f"{label}: trend over runs",
                 figure_dir / f"{anchor}-trend.png",
-                baselines={metric: baselines.get((case.name, case.dim, metric), {}).get("value")
+                baselines={metric: baselines.get((case.code, case.name, case.dim, metric),
+                                                 {}).get("value")
                            for metric in set(past.metric)},
                 thresholds={r["metric"]: next(iter(metrics[(metrics.case_id == case.case_id)
                                                            & (metrics.metric == r["metric"])]
@@ -260,7 +318,7 @@ def build_context(history: History, run_id: int, directory: Path,
                          "figures": [{"src": f"figures/{f['path'].name}",
                                       "caption": f["caption"]} for f in figure_list]})
 
-    wide = (timings.pivot_table(index=["case_id", "case_name", "dim", "n_gas", "steps",
+    wide = (timings.pivot_table(index=["case_id", "case_name", "dim", "code", "n_gas", "steps",
                                       "threads"], columns="timing", values="value",
                                aggfunc="first").reset_index().sort_values(
                                    ["case_name", "dim"], kind="stable")
@@ -269,7 +327,7 @@ def build_context(history: History, run_id: int, directory: Path,
     if wide is not None:
         for row in wide.to_dict("records"):
             performance_rows.append({
-                "label": f"{row['case_name']} {row['dim']}D", "n_gas": row["n_gas"],
+                "label": _label(row["case_name"], row["dim"], row["code"]), "n_gas": row["n_gas"],
                 "steps": row["steps"], "threads": row["threads"],
                 "wall_time_s": row.get("wall_time_s"),
                 "updates_per_s": row.get("particle_updates_per_s"),
@@ -299,7 +357,9 @@ def build_context(history: History, run_id: int, directory: Path,
         "has_any_baseline": bool(baselines),
         "summary": summary, "sections": sections,
         "performance_rows": performance_rows, "performance_figures": performance_figures,
-        "scheme_matrix": _scheme_matrix(cases, metrics),
+        # Schemes are compared on the core's own runs.
+        "scheme_matrix": _scheme_matrix(cases[cases.code == IN_PROCESS_CODE], metrics),
+        "code_comparison": _code_comparison(cases, metrics, timings, history, figure_dir),
         "matrix_file": scheme_matrix_section(
             SCHEME_MATRIX_DIR if scheme_matrix_dir is None else scheme_matrix_dir,
             directory / "figures"),

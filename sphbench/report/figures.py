@@ -55,6 +55,41 @@ def profiles_figure(profiles: dict[str, np.ndarray], title: str, path: Path) -> 
     return _save(fig, path)
 
 
+def code_profiles_figure(by_code: dict[str, dict[str, np.ndarray]], title: str,
+                         path: Path) -> Path | None:
+    """Each code's particle values (dots, one colour per code) overlaid on
+    the exact solution (line), per quantity the codes share."""
+    first = next(iter(by_code.values()))
+    axis_name = "x" if "x" in first else "r" if "r" in first else None
+    quantities = [k for k in first if f"{k}_exact" in first
+                  and all(k in p and axis_name in p for p in by_code.values())]
+    if axis_name is None or not quantities:
+        return None
+    columns = min(2, len(quantities))
+    rows = -(-len(quantities) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(WIDTH_IN, 2.3 * rows), squeeze=False)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    # Distinct markers, so that codes that agree stay visible on each other.
+    markers = (".", "x", "+", "1")
+    for ax, name in zip(axes.flat, quantities, strict=False):
+        for i, (code, profiles) in enumerate(by_code.items()):
+            ax.plot(profiles[axis_name], profiles[name], markers[i % len(markers)],
+                    ms=3.0, mew=0.6, alpha=0.6, color=colours[i % len(colours)], label=code,
+                    rasterized=True)
+        coordinate = first[axis_name]
+        order = np.argsort(coordinate, kind="stable")
+        ax.plot(coordinate[order], first[f"{name}_exact"][order], "-", lw=1.2,
+                color="black", label="exact")
+        ax.set_xlabel(axis_name)
+        ax.set_ylabel(_LABELS.get(name, name))
+    for ax in list(axes.flat)[len(quantities):]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=8, loc="best")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def time_series_figure(series: dict[str, np.ndarray], title: str, path: Path) -> Path | None:
     """A family's per-step record (e.g. the KH mode amplitude) against time."""
     if "t" not in series or len(series) < 2:
