@@ -34,6 +34,9 @@ from sphbench.runner import (conservation_errors, gate_results, gravitating, set
 #: Gas fields every analysis reads, by their names in the layout.
 REQUIRED = ("Coordinates", "Velocities", "Masses", "Density", "InternalEnergy",
             "SmoothingLength")
+#: The names SWIFT (since 0.8.3) gives the same fields.
+SWIFT_NAMES = {"Density": "Densities", "InternalEnergy": "InternalEnergies",
+               "SmoothingLength": "SmoothingLengths", "Pressure": "Pressures"}
 
 
 class SnapshotError(ValueError):
@@ -77,11 +80,14 @@ def read_state(path: str | os.PathLike, options, dim: int) -> SnapshotState:
         if ndim != dim:
             raise SnapshotError(f"{path} is {ndim}-D, the case was asked in {dim}-D")
         time = float(_attribute(header, "Time", path))
-        missing = [name for name in REQUIRED if name not in gas]
+        fields = {name: gas[name][...] for name in gas}
+        for ours, swift in SWIFT_NAMES.items():
+            if ours not in fields and swift in fields:
+                fields[ours] = fields[swift]
+        missing = [name for name in REQUIRED if name not in fields]
         if missing:
             raise SnapshotError(f"{path}: the analysis needs PartType0/{', '.join(missing)}, "
                                 f"which the file lacks")
-        fields = {name: gas[name][...] for name in gas}
         sinks = None
         if "PartType5" in f and "Masses" in f["PartType5"]:
             group = f["PartType5"]

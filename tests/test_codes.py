@@ -4,9 +4,12 @@ and missing executables are clear errors."""
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
+import h5py
+import numpy as np
 import pytest
 
 from sphbench.cases import load_case
@@ -143,3 +146,70 @@ def test_nightly_runs_two_codes_side_by_side(tmp_path):
 def test_code_options_are_checked(args, message):
     result = _cli("suite", "--cases", "sod", *args)
     assert result.returncode == 2 and message in result.stderr, result.stderr
+
+
+# --- SWIFT ---------------------------------------------------------------------
+
+SWIFT = os.environ.get("SWIFT") or shutil.which("swift")
+needs_swift = pytest.mark.skipif(SWIFT is None, reason="no SWIFT executable ($SWIFT)")
+
+
+def test_swift_offers_what_it_can_express():
+    swift = adapter("swift")
+    assert swift.unsupported(load_case("sedov_3d"), 3) is None
+    assert swift.unsupported(load_case("sod_wide"), 3) is None
+    assert "3-D" in swift.unsupported(load_case("sod"), 1)
+    assert "time series" in swift.unsupported(load_case("kh_triggered"), 2)
+    assert "not mapped" in swift.unsupported(load_case("polytrope"), 3)
+    assert "special-relativistic" in swift.unsupported(load_case("sr_shock_tube_1"), 1)
+    with pytest.raises(CodeError, match="does not exist or cannot run"):
+        swift.find_executable("/no/such/swift")
+
+
+def test_swift_initial_conditions_and_the_way_back(tmp_path):
+    """The particles SWIFT gets are the case's, shifted into SWIFT's box with
+    the frozen walls first; the snapshot scored is shifted back and flags
+    them again; a tube too narrow for SWIFT's cells is refused by name."""
+    from sphbench.ic_export import set_up
+    from sphbench.score import read_state
+    swift = adapter("swift")
+
+    ic = set_up(load_case("sod_wide"), 3, 24)
+    box, shift, periodic = swift._domain(ic.options, ic.particles.x, ic.particles.h)
+    assert periodic and box[0] >= 2 * np.ptp(ic.particles.x[:, 0])
+    boundary = swift._write_initial_conditions(tmp_path / "ic.hdf5", ic.particles, box, shift)
+    assert boundary == int(ic.particles.frozen.sum()) > 0
+    with h5py.File(tmp_path / "ic.hdf5", "r") as f:
+        x = f["PartType0/Coordinates"][...]
+        ids = f["PartType0/ParticleIDs"][...]
+        assert np.all((x >= 0) & (x < box))
+    order = np.argsort(ic.particles.frozen == 0, kind="stable")
+    assert np.all(ic.particles.frozen[order][ids <= boundary] == 1)
+    assert np.all(ic.particles.frozen[order][ids > boundary] == 0)
+
+    # SWIFT's names for the fields, as its snapshots have them.
+    with h5py.File(tmp_path / "ic.hdf5", "r+") as f:
+        gas = f["PartType0"]
+        gas["Densities"] = ic.particles.rho[order]
+        gas.move("InternalEnergy", "InternalEnergies")
+        gas.move("SmoothingLength", "SmoothingLengths")
+    back = swift._translate(tmp_path / "ic.hdf5", tmp_path / "scored.hdf5", shift, boundary)
+    state = read_state(back, ic.options, 3)
+    np.testing.assert_allclose(state.particles.x, ic.particles.x[order], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(state.particles.frozen, ic.particles.frozen[order])
+    np.testing.assert_array_equal(state.particles.rho, ic.particles.rho[order])
+
+    narrow = set_up(load_case("sod"), 3, 24)
+    box, shift, periodic = swift._domain(narrow.options, narrow.particles.x, narrow.particles.h)
+    with pytest.raises(CodeError, match="widen the tube: --set h_growth=2"):
+        swift._check_cells(load_case("sod"), narrow, box, periodic)
+
+
+@needs_swift
+def test_swift_runs_the_sedov_blast_through_its_adapter(tmp_path):
+    result = _cli("run", "sedov_3d", "--dim", "3", "--code", "swift", "--code-path", SWIFT,
+                  "--threads", "2", "--out", str(tmp_path))
+    assert result.returncode == 0, result.stdout + result.stderr
+    written = json.loads((tmp_path / "result.json").read_text())
+    assert written["code"] == "swift" and written["passed"]
+    assert written["steps"] > 0 and written["particle_updates_per_s"] > 0

@@ -36,6 +36,10 @@ DEFAULTS = {
     "t_end": 0.2,
     "wall": "frozen",
     "lattice": "",
+    # 2D/3D: the periodic tube's width over the least it needs (twice the
+    # kernel support of the sparser state with a margin); e.g. a code with
+    # a wider kernel support needs a wider tube.
+    "h_growth": 1.0,
 }
 
 #: Half length of the tube: gas fills -0.5 < x < 0.5.
