@@ -12,6 +12,8 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+from sphbench.history import IN_PROCESS_CODE
+
 _STYLE = {"passed": "green", "xfailed": "yellow", "failed": "bold red", "error": "bold red"}
 
 
@@ -21,7 +23,9 @@ def entry_line(entry: dict) -> str:
         detail = entry.get("reason", "")
     else:
         detail = "  ".join(f"{k} {v:.3e}" for k, v in entry["metrics"].items())
-    return (f"{entry['case']:<24}{entry['dim']}D  {entry['status']:<8}"
+    code = entry.get("code", IN_PROCESS_CODE)
+    name = entry["case"] + ("" if code == IN_PROCESS_CODE else f" ({code})")
+    return (f"{name:<24}{entry['dim']}D  {entry['status']:<8}"
             f"{entry.get('unit_wall_time_s', entry['wall_time_s']):7.1f} s  {detail}")
 
 
@@ -56,7 +60,10 @@ class SuiteProgress:
         self.progress.update(self.case_tasks[key], completed=100 * fraction)
 
     def finished(self, entry: dict) -> None:
-        key = f"{entry['case']}-{entry['dim']}d"
+        code = entry.get("code", IN_PROCESS_CODE)
+        # The work unit's key (sphbench.suite.WorkUnit.key).
+        key = f"{entry['case']}-{entry['dim']}d" + ("" if code == IN_PROCESS_CODE
+                                                    else f"-{code}")
         task = self.case_tasks.pop(key, None)
         if task is not None:
             self.progress.remove_task(task)

@@ -81,13 +81,15 @@ def _label(case: str, dim: int, code: str = IN_PROCESS_CODE) -> str:
 
 def _code_comparison(cases, metrics, timings, history: History, figure_dir: Path) -> dict | None:
     """The cases of the run that more than one code ran, side by side: the
-    gated accuracy metrics, particle updates per second (and their ratio to
-    the first code's, all measured in this run on this machine) and the
+    gated accuracy metrics, wall times and particle updates per second (and
+    their ratios to the first code's, all measured in this run on this
+    machine) and the
     particle profiles of every code overlaid on the exact solution."""
     codes = sorted(set(cases.code), key=lambda c: (c != IN_PROCESS_CODE, c))
     if len(codes) < 2:
         return None
     speed = timings[timings.timing == "particle_updates_per_s"].set_index("case_id").value
+    walls = timings[timings.timing == "wall_time_s"].set_index("case_id").value
     blocks = []
     for (name, dim), group in cases.groupby(["name", "dim"], sort=False):
         by_code = {row.code: row for row in group.itertuples(index=False)}
@@ -108,9 +110,15 @@ def _code_comparison(cases, metrics, timings, history: History, figure_dir: Path
                    float(speed.get(by_code[c].case_id)) for c in present]
         first = updates[0]
         ratios = [None if u is None or not first else u / first for u in updates]
+        wall = [None if _missing(walls.get(by_code[c].case_id)) else
+                float(walls.get(by_code[c].case_id)) for c in present]
+        # How many times faster than the first code to the same end time.
+        speedups = [None if w is None or not w or wall[0] is None else wall[0] / w
+                    for w in wall]
         block = {"case": name, "dim": dim, "codes": present,
                  "statuses": [by_code[c].status for c in present], "rows": rows,
-                 "updates": updates, "ratios": ratios, "figures": []}
+                 "updates": updates, "ratios": ratios, "wall": wall, "speedups": speedups,
+                 "figures": []}
         profiles = {}
         for code in present:
             artefacts = by_code[code].artefacts
