@@ -213,3 +213,75 @@ def test_swift_runs_the_sedov_blast_through_its_adapter(tmp_path):
     written = json.loads((tmp_path / "result.json").read_text())
     assert written["code"] == "swift" and written["passed"]
     assert written["steps"] > 0 and written["particle_updates_per_s"] > 0
+
+
+# --- PHANTOM -------------------------------------------------------------------
+
+PHANTOM = os.environ.get("PHANTOM") or shutil.which("phantom")
+needs_phantom = pytest.mark.skipif(PHANTOM is None, reason="no PHANTOM executable ($PHANTOM)")
+
+
+def test_phantom_offers_what_it_can_express():
+    phantom = adapter("phantom")
+    assert phantom.unsupported(load_case("sod_wide"), 3) is None
+    assert phantom.unsupported(load_case("sedov_3d"), 3) is None
+    assert "3-D" in phantom.unsupported(load_case("sod"), 1)
+    assert "not mapped" in phantom.unsupported(load_case("polytrope"), 3)
+    with pytest.raises(CodeError, match="does not exist or cannot run"):
+        phantom.find_executable("/no/such/phantom")
+
+
+def test_phantom_dump_and_the_way_back(tmp_path):
+    """The dump PHANTOM starts from holds the case's particles (sarracen
+    reads them back: positions, velocities, u, h, the walls as boundary
+    particles, a periodic box holding them); the dump read for scoring gives
+    the particles in their order with PHANTOM's density from h; PHANTOM's
+    input file gets the run's times."""
+    pytest.importorskip("sarracen")
+    import sarracen
+    from sphbench.ic_export import set_up
+    phantom = adapter("phantom")
+
+    ic = set_up(load_case("sod_wide"), 3, 16)
+    lower, upper, _ = phantom._domain(ic.options, ic.particles.x, ic.particles.h,
+                                      ic.options.support_radius)
+    boundary = phantom._write_dump(tmp_path / "ic_00000.tmp", ic, lower, upper)
+    assert boundary == int(ic.particles.frozen.sum()) > 0
+    frame = sarracen.read_phantom(str(tmp_path / "ic_00000.tmp"))
+    np.testing.assert_array_equal(frame[["x", "y", "z"]].to_numpy(), ic.particles.x)
+    np.testing.assert_array_equal(frame["u"].to_numpy(), ic.particles.u)
+    assert list(frame["itype"].value_counts().sort_index()) == [ic.particles.n - boundary,
+                                                                boundary]
+    assert frame.params["xmin"] < ic.particles.x[:, 0].min() - 0.4
+    assert frame.params["xmax"] > ic.particles.x[:, 0].max() + 0.4
+    assert (frame.params["ymin"], frame.params["ymax"]) == (ic.options.lower[1],
+                                                            ic.options.upper[1])
+
+    from sphbench.score import read_state
+    scored = phantom._read_dump(tmp_path / "ic_00000.tmp", tmp_path / "scored.hdf5", ic)
+    state = read_state(scored, ic.options, 3)
+    np.testing.assert_array_equal(state.particles.x, ic.particles.x)
+    np.testing.assert_array_equal(state.particles.frozen, ic.particles.frozen)
+    # The core's h and PHANTOM's density from it agree: h = hfact (m / rho)^(1/3).
+    np.testing.assert_allclose(state.particles.rho, ic.particles.rho, rtol=1e-12)
+
+    template = "      dumpfile =  run_00000.tmp   ! dump\n tmax = 10.  ! end\n" \
+               " dtmax = 1.000 ! between dumps\n nfulldump = 10 !\n logfile = run01.log !\n" \
+               " hfact = 1.200 !\n"
+    text = phantom._input_file(template, 0.2, 1.0)
+    assert "dumpfile =  ic_00000.tmp" in text and "tmax = 0.2 " in text
+    assert "nfulldump = 1 " in text and "hfact = 1.0 " in text
+    with pytest.raises(Exception, match="no 'logfile' line"):
+        phantom._input_file("dumpfile = x\n", 0.2, 1.0)
+
+
+@needs_phantom
+def test_phantom_runs_a_shock_tube_through_its_adapter(tmp_path):
+    result = _cli("run", "sod_wide", "--dim", "3", "--resolution", "16", "--code", "phantom",
+                  "--code-path", PHANTOM, "--threads", "2", "--out", str(tmp_path))
+    assert result.returncode == 0, result.stdout + result.stderr
+    written = json.loads((tmp_path / "result.json").read_text())
+    assert written["code"] == "phantom" and written["steps"] > 0
+    python = run_case(load_case("sod_wide"), 3, resolution=16, threads=1)
+    # The same scheme (M6, alpha = 1, beta = 2, alpha_u = 1) on the same particles.
+    assert written["metrics"]["l1_rho"] == pytest.approx(python["metrics"]["l1_rho"], rel=0.1)

@@ -1,7 +1,7 @@
 """Code adapters: a catalogue case run by an SPH code's own executable and
 scored with the case's analysis (:mod:`sphbench.score`).
 
-One small module per code (``sphcore``, ``swift``); each offers
+One small module per code (``sphcore``, ``swift``, ``phantom``); each offers
 ``find_executable(path)`` (the path given, else its environment variable,
 else where it is usually built or installed), ``unsupported(case, dim)``
 (why a case cannot be run by it, or None), ``run(...)`` (write the case's
@@ -18,11 +18,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sphbench.cases import Case
-from sphbench.codes import sphcore, swift
+from sphbench.codes import phantom, sphcore, swift
 from sphbench.runner import write_json_atomic
 from sphbench.score import score
 
-ADAPTERS = {"sphcore": sphcore, "swift": swift}
+ADAPTERS = {"phantom": phantom, "sphcore": sphcore, "swift": swift}
 
 
 class CodeError(ValueError):

@@ -1,0 +1,237 @@
+"""The PHANTOM adapter (Price et al. 2018, PASA 35, e031): the case's own
+particles written as a PHANTOM dump by sarracen's writer, PHANTOM's own
+input file with the run's times, ``phantom run.in``, and the final dump read
+by sarracen, shifted back and scored.
+
+PHANTOM is run with the scheme of its build and input file (its defaults:
+the Cullen-Dehnen viscosity switch, conductivity, the kernel of the build;
+the shock setup's build, ``make SETUP=shock``, is periodic with the quintic
+spline): the codes are compared as their users run them, on the same
+particles and by the same analysis.  What had to be mapped:
+
+- Box: a PHANTOM build is periodic on all axes (``SETUP=shock``) within
+  the dump's xmin..zmax; an open axis becomes a periodic one twice the
+  particles' extent, as for SWIFT, and positions are shifted into the box
+  and back.
+- Boundary particles: the case's frozen particles are PHANTOM's boundary
+  particles (type 3), which keep their velocity (here zero) and do not
+  evolve.
+- Smoothing length: PHANTOM's h = hfact (m / rho)^(1/D) is the core's
+  (hfact = the case's eta), with its kernel's own support.
+- Only equal-mass particles (PHANTOM's mass is per particle type), an ideal
+  gas (ieos 2) with the case's gamma, no gravity, no point masses, no
+  mirror walls, and the build's dimension ($PHANTOM_DIMENSION, default 3).
+- Units: code units (udist = umass = utime = 1).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from sphbench.cases import Case
+from sphbench.score import unscorable
+
+NAME = "phantom"
+ENVIRONMENT = "PHANTOM"
+DIMENSION_ENVIRONMENT = "PHANTOM_DIMENSION"
+FAMILIES = ("shock_tube", "sedov", "noh")
+#: PHANTOM's particle types (src/main/part.F90).
+GAS, BOUNDARY = 1, 3
+NTYPES = 8
+PREFIX = "ic"
+
+
+def find_executable(path: str | None = None) -> Path:
+    """``path``, else $PHANTOM, else ``phantom`` on PATH."""
+    from sphbench.codes import CodeError
+
+    candidate = path or os.environ.get(ENVIRONMENT) or shutil.which("phantom")
+    if not candidate:
+        raise CodeError("no PHANTOM executable: give its path (--code-path) or set $PHANTOM "
+                        "(build it with `make SETUP=shock phantom`; README)")
+    found = Path(candidate)
+    if not (found.is_file() and os.access(found, os.X_OK)):
+        raise CodeError(f"PHANTOM executable {str(found)!r} does not exist or cannot run")
+    return found
+
+
+def build_dimension() -> int:
+    return int(os.environ.get(DIMENSION_ENVIRONMENT, "3"))
+
+
+def unsupported(case: Case, dim: int) -> str | None:
+    """Why PHANTOM's run of the case cannot be made or scored, or None."""
+    reason = unscorable(case, dim)
+    if reason:
+        return reason
+    if case.family not in FAMILIES:
+        return (f"family {case.family!r} is not mapped to PHANTOM (the adapter maps "
+                f"{', '.join(FAMILIES)})")
+    if dim != build_dimension():
+        return (f"the PHANTOM build is {build_dimension()}-D (${DIMENSION_ENVIRONMENT}); its "
+                f"dimension is fixed when it is compiled")
+    params = case.parameters
+    if not float(params["t_end"]) > 0.0:
+        return "t_end = 0: there is nothing to run"
+    if params.get("wall", "frozen") != "frozen":
+        return "mirror walls have no PHANTOM counterpart"
+    options = case.options(params, dim)
+    if options.self_gravity != "none" or options.external_potential != "none" \
+            or any(options.gravity):
+        return "gravity is not mapped to PHANTOM"
+    return None
+
+
+def _domain(options, x: np.ndarray, h: np.ndarray, support: float):
+    """PHANTOM's periodic box (lower and upper corners) and the shift into
+    it: a periodic axis is the case's, an open one twice the particles'
+    extent (at least ten kernel supports)."""
+    ndim = x.shape[1]
+    lower, upper, shift = np.zeros(3), np.ones(3), np.zeros(3)
+    for axis in range(ndim):
+        if options.boundary[axis] == "periodic":
+            lower[axis], upper[axis] = options.lower[axis], options.upper[axis]
+        else:
+            low, high = x[:, axis].min(), x[:, axis].max()
+            extent = max(high - low, 10.0 * support * float(h.max()))
+            lower[axis] = low - 0.5 * extent
+            upper[axis] = lower[axis] + 2.0 * extent
+    return lower, upper, shift
+
+
+def _write_dump(path: Path, ic, lower: np.ndarray, upper: np.ndarray) -> int:
+    """The particles as a PHANTOM dump (sarracen's writer); returns the
+    number of boundary particles."""
+    import sarracen
+    from sphbench.codes import CodeError
+
+    particles = ic.particles
+    mass = float(particles.mass[0])
+    if not np.all(particles.mass == mass):
+        raise CodeError(f"case {ic.case.name!r}: PHANTOM needs equal-mass particles "
+                        f"(its masses are per particle type)")
+    n, ndim = particles.x.shape
+    frozen = particles.frozen != 0
+    if np.any(particles.v[frozen] != 0.0):
+        raise CodeError(f"case {ic.case.name!r}: its boundary particles move; PHANTOM's "
+                        f"boundary particles are mapped only at rest")
+    columns = {}
+    for axis, name in enumerate("xyz"):
+        columns[name] = particles.x[:, axis] if axis < ndim else np.zeros(n)
+        columns[f"v{name}"] = particles.v[:, axis] if axis < ndim else np.zeros(n)
+    columns["h"] = particles.h
+    columns["u"] = particles.u
+    columns["itype"] = np.where(frozen, BOUNDARY, GAS).astype(np.int8)
+    n_boundary = int(frozen.sum())
+    params = {"time": 0.0, "udist": 1.0, "umass": 1.0, "utime": 1.0, "umagfd": 1.0,
+              "hfact": float(ic.options.eta), "gamma": float(ic.options.gamma), "ieos": 2,
+              "ntypes": NTYPES, "nparttot": n,
+              "xmin": lower[0], "xmax": upper[0], "ymin": lower[1], "ymax": upper[1],
+              "zmin": lower[2], "zmax": upper[2]}
+    # Per-type counts and masses, as the header stores them: the default
+    # integers (npartoftype, npartoftype_2 ...) and their 64-bit copies
+    # (npartoftype_9 ... for 8 types), masses massoftype, massoftype_2 ...
+    for kind in range(1, NTYPES + 1):
+        count = {GAS: n - n_boundary, BOUNDARY: n_boundary}.get(kind, 0)
+        suffix = "" if kind == 1 else f"_{kind}"
+        params[f"npartoftype{suffix}"] = np.int32(count)
+        params[f"npartoftype_{NTYPES + kind}"] = np.int64(count)
+        params[f"massoftype{suffix}"] = mass if kind in (GAS, BOUNDARY) else 0.0
+    frame = sarracen.SarracenDataFrame(columns, params=params)
+    sarracen.write_phantom(str(path), frame)
+    return n_boundary
+
+
+def _input_file(template: str, t_end: float, hfact: float) -> str:
+    """PHANTOM's own input file (the one it writes when none exists) with
+    the run's start dump, end time, output times and hfact."""
+    settings = {"logfile": f"{PREFIX}01.log", "dumpfile": f"{PREFIX}_00000.tmp",
+                "tmax": repr(float(t_end)), "dtmax": repr(float(t_end)), "nfulldump": "1",
+                "hfact": repr(float(hfact))}
+    text = template
+    for key, value in settings.items():
+        text, count = re.subn(rf"^(\s*{key}\s*=\s*)\S+", lambda m, v=value: m.group(1) + v,
+                              text, count=1, flags=re.M)
+        if count != 1:
+            from sphbench.codes import CodeRunError
+            raise CodeRunError(f"PHANTOM's input file has no {key!r} line to set")
+    return text
+
+
+def _read_dump(path: Path, out: Path, ic) -> Path:
+    """PHANTOM's dump as a snapshot in our layout (``sphbench.snapshot``),
+    in the particles' original order (PHANTOM's ``iorig``), for scoring."""
+    import sarracen
+    from sphbench.core import Particles
+    from sphbench.snapshot import write_snapshot
+
+    frame = sarracen.read_phantom(str(path))
+    order = np.argsort(frame["iorig"].to_numpy()) if "iorig" in frame.columns \
+        else np.arange(len(frame))
+    ndim = ic.dim
+    x = frame[["x", "y", "z"][:ndim]].to_numpy()[order]
+    v = frame[["vx", "vy", "vz"][:ndim]].to_numpy()[order]
+    h = frame["h"].to_numpy()[order]
+    mass = frame["mass"].to_numpy()[order]
+    u = frame["u"].to_numpy()[order]
+    # PHANTOM's density is its smoothing length's: rho = m (hfact / h)^D.
+    rho = mass * (float(frame.params["hfact"]) / h) ** ndim
+    frozen = (frame["itype"].to_numpy()[order] == BOUNDARY).astype(np.intc)
+    particles = Particles.create(x, v, mass, u, rho, h=h, frozen=frozen)
+    particles.pressure = (ic.options.gamma - 1.0) * rho * u
+    box = tuple(float(hi - lo) for lo, hi in zip(ic.options.lower, ic.options.upper,
+                                                    strict=True))
+    return write_snapshot(out, particles, float(frame.params["time"]),
+                          dict(ic.parameters, code=NAME), box, lower=ic.options.lower,
+                          boundary=ic.options.boundary)
+
+
+def run(case: Case, dim: int, resolution: int, overrides: dict, work: Path, executable: Path,
+        threads: int | None):
+    from sphbench.codes import CodeRun, CodeRunError
+    from sphbench.ic_export import set_up
+
+    ic = set_up(case, dim, resolution, overrides)
+    lower, upper, _ = _domain(ic.options, ic.particles.x, ic.particles.h,
+                              ic.options.support_radius)
+    _write_dump(work / f"{PREFIX}_00000.tmp", ic, lower, upper)
+    env = dict(os.environ)
+    if threads is not None:
+        env["OMP_NUM_THREADS"] = str(int(threads))
+    # PHANTOM writes its default input file when the one named is missing.
+    (work / "run.in").unlink(missing_ok=True)
+    subprocess.run([str(executable), "run.in"], cwd=work, env=env, capture_output=True,
+                   text=True)
+    if not (work / "run.in").is_file():
+        raise CodeRunError("PHANTOM wrote no default input file (run.in)")
+    (work / "run.in").write_text(_input_file((work / "run.in").read_text(), ic.t_end,
+                                             ic.options.eta))
+    done = subprocess.run([str(executable), "run.in"], cwd=work, env=env,
+                          capture_output=True, text=True)
+    (work / "phantom.log").write_text(done.stdout + done.stderr)
+    if done.returncode != 0 or "Run finished" not in done.stdout:
+        lines = [line for line in (done.stdout + done.stderr).splitlines() if "ERROR" in line]
+        last = (lines or (done.stdout + done.stderr).strip().splitlines() or ["(no message)"])
+        raise CodeRunError(f"PHANTOM did not finish (status {done.returncode}): "
+                           f"{last[-1].strip()} (log: {work / 'phantom.log'})")
+    dumps = sorted(p for p in work.glob(f"{PREFIX}_[0-9][0-9][0-9][0-9][0-9]")
+                   if p.name != f"{PREFIX}_00000")
+    if not dumps:
+        raise CodeRunError(f"PHANTOM wrote no dump after the start in {work}")
+    steps = re.findall(r"Since code start:\s*(\d+) timesteps", done.stdout)
+    scored = _read_dump(dumps[-1], work / "final_scored.hdf5", ic)
+    return CodeRun(scored, int(steps[-1]) if steps else None)
+
+
+def version(executable: Path) -> str:
+    """PHANTOM's version, from the line it prints when run without arguments
+    ("Phantom v2026.0.1 (c) ...")."""
+    done = subprocess.run([str(executable)], capture_output=True, text=True)
+    found = re.search(r"Phantom v(\S+)", done.stdout + done.stderr)
+    return found.group(1) if found else "unknown"
