@@ -10,8 +10,9 @@ snapshot's; particle types: gas in PartType0 (boundary particles flagged by
 ``IsBoundary``), point masses in PartType5.  What the analysis needs and
 the file lacks is an error naming the field.
 
-Not yet: PHANTOM's native dumps (the ``sarracen`` reader), special-
-relativistic snapshots, families whose analysis needs the run's time series
+A file that is not HDF5 is read as a PHANTOM dump (sarracen's reader;
+``sphbench.codes.phantom.read_dump``: density from h, boundary particles
+frozen).  Not yet: special-relativistic snapshots, families whose analysis needs the run's time series
 (a monitor), and the conservation figures of gravitating runs (the total
 potential energy is not in a snapshot); each is an error or left out of
 ``conservation``, saying so.
@@ -70,7 +71,7 @@ def read_state(path: str | os.PathLike, options, dim: int) -> SnapshotState:
     if not path.is_file():
         raise SnapshotError(f"no snapshot {str(path)!r}")
     if not h5py.is_hdf5(path):
-        raise SnapshotError(f"{path} is not an HDF5 file (the SWIFT/GADGET layout is)")
+        return _read_phantom_state(path, options, dim)
     with h5py.File(path, "r") as f:
         for group in ("Header", "PartType0"):
             if group not in f:
@@ -109,6 +110,25 @@ def read_state(path: str | os.PathLike, options, dim: int) -> SnapshotState:
     if "Potentials" in fields:
         particles.potential = fields["Potentials"].astype(np.float64)
     return SnapshotState(particles, options, time, sinks or PointMasses.none(ndim))
+
+
+def _read_phantom_state(path: Path, options, dim: int) -> SnapshotState:
+    """A file that is not HDF5: a PHANTOM dump, read by sarracen."""
+    from sphbench.codes.phantom import read_dump
+
+    try:
+        particles, time = read_dump(path, dim, options.gamma)
+    except ImportError:
+        raise SnapshotError(f"{path} is not an HDF5 file; PHANTOM dumps need sarracen "
+                            f"(pip install sarracen scikit-learn)") from None
+    except Exception as error:                  # sarracen's own message, kept
+        raise SnapshotError(f"{path} is neither an HDF5 snapshot (SWIFT/GADGET layout) nor "
+                            f"a PHANTOM dump sarracen can read ({type(error).__name__}: "
+                            f"{error})") from None
+    if options.relativistic:
+        raise SnapshotError("scoring special-relativistic snapshots is not supported yet")
+    particles.sound_speed = np.sqrt(options.gamma * particles.pressure / particles.rho)
+    return SnapshotState(particles, options, time, PointMasses.none(dim))
 
 
 def unscorable(case: Case, dim: int) -> str | None:

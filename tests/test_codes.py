@@ -265,6 +265,15 @@ def test_phantom_dump_and_the_way_back(tmp_path):
     # The core's h and PHANTOM's density from it agree: h = hfact (m / rho)^(1/3).
     np.testing.assert_allclose(state.particles.rho, ic.particles.rho, rtol=1e-12)
 
+    # `sphbench score` reads a PHANTOM dump as it is (a file that is not HDF5),
+    # as the adapter's translation of it (here a dump "at" t = 0.05).
+    from sphbench.score import score
+    phantom._write_dump(tmp_path / "ic_00001", ic, lower, upper, time=0.05)
+    translated = phantom._read_dump(tmp_path / "ic_00001", tmp_path / "t.hdf5", ic)
+    direct = score(load_case("sod_wide"), tmp_path / "ic_00001", 3, resolution=16)
+    via = score(load_case("sod_wide"), translated, 3, resolution=16)
+    assert direct["metrics"] == via["metrics"] and direct["t_end"] == 0.05
+
     template = "      dumpfile =  run_00000.tmp   ! dump\n tmax = 10.  ! end\n" \
                " dtmax = 1.000 ! between dumps\n nfulldump = 10 !\n logfile = run01.log !\n" \
                " hfact = 1.200 !\n"

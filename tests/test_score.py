@@ -82,5 +82,6 @@ def test_snapshots_that_cannot_be_scored(tmp_path):
     text = tmp_path / "text.h5"
     text.write_text("not HDF5\n")
     result = _cli("score", "sod", str(text), "--dim", "1")
-    assert result.returncode == 2 and "is not an HDF5 file" in result.stderr
+    assert result.returncode == 2 and "is neither an HDF5 snapshot" in result.stderr
+    assert "nor a PHANTOM dump" in result.stderr
     assert "Traceback" not in result.stderr

@@ -105,9 +105,10 @@ def _domain(options, x: np.ndarray, h: np.ndarray, support: float):
     return lower, upper, shift
 
 
-def _write_dump(path: Path, ic, lower: np.ndarray, upper: np.ndarray) -> int:
-    """The particles as a PHANTOM dump (sarracen's writer); returns the
-    number of boundary particles."""
+def _write_dump(path: Path, ic, lower: np.ndarray, upper: np.ndarray,
+                time: float = 0.0) -> int:
+    """The particles as a PHANTOM dump at ``time`` (sarracen's writer);
+    returns the number of boundary particles."""
     import sarracen
     from sphbench.codes import CodeError
 
@@ -129,7 +130,7 @@ def _write_dump(path: Path, ic, lower: np.ndarray, upper: np.ndarray) -> int:
     columns["u"] = particles.u
     columns["itype"] = np.where(frozen, BOUNDARY, GAS).astype(np.int8)
     n_boundary = int(frozen.sum())
-    params = {"time": 0.0, "udist": 1.0, "umass": 1.0, "utime": 1.0, "umagfd": 1.0,
+    params = {"time": float(time), "udist": 1.0, "umass": 1.0, "utime": 1.0, "umagfd": 1.0,
               "hfact": float(ic.options.eta), "gamma": float(ic.options.gamma), "ieos": 2,
               "ntypes": NTYPES, "nparttot": n,
               "xmin": lower[0], "xmax": upper[0], "ymin": lower[1], "ymax": upper[1],
@@ -164,17 +165,19 @@ def _input_file(template: str, t_end: float, hfact: float) -> str:
     return text
 
 
-def _read_dump(path: Path, out: Path, ic) -> Path:
-    """PHANTOM's dump as a snapshot in our layout (``sphbench.snapshot``),
-    in the particles' original order (PHANTOM's ``iorig``), for scoring."""
+def read_dump(path: str | os.PathLike, ndim: int, gamma: float):
+    """The gas of a PHANTOM dump (sarracen's reader) as core particles, in
+    their original order (PHANTOM's ``iorig``), and the dump's time.  Its
+    density is PHANTOM's, from h: rho = m (hfact / h)^D; its pressure the
+    ideal gas's, (gamma - 1) rho u; boundary particles (type 3) are frozen."""
     import sarracen
     from sphbench.core import Particles
-    from sphbench.snapshot import write_snapshot
 
     frame = sarracen.read_phantom(str(path))
+    if isinstance(frame, tuple):            # (gas, sinks): the sinks are not mapped
+        frame = frame[0]
     order = np.argsort(frame["iorig"].to_numpy()) if "iorig" in frame.columns \
         else np.arange(len(frame))
-    ndim = ic.dim
     x = frame[["x", "y", "z"][:ndim]].to_numpy()[order]
     v = frame[["vx", "vy", "vz"][:ndim]].to_numpy()[order]
     h = frame["h"].to_numpy()[order]
@@ -182,12 +185,22 @@ def _read_dump(path: Path, out: Path, ic) -> Path:
     u = frame["u"].to_numpy()[order]
     # PHANTOM's density is its smoothing length's: rho = m (hfact / h)^D.
     rho = mass * (float(frame.params["hfact"]) / h) ** ndim
-    frozen = (frame["itype"].to_numpy()[order] == BOUNDARY).astype(np.intc)
-    particles = Particles.create(x, v, mass, u, rho, h=h, frozen=frozen)
-    particles.pressure = (ic.options.gamma - 1.0) * rho * u
+    itype = frame["itype"].to_numpy()[order] if "itype" in frame.columns \
+        else np.full(len(frame), GAS)
+    particles = Particles.create(x, v, mass, u, rho, h=h,
+                                 frozen=(itype == BOUNDARY).astype(np.intc))
+    particles.pressure = (gamma - 1.0) * rho * u
+    return particles, float(frame.params["time"])
+
+
+def _read_dump(path: Path, out: Path, ic) -> Path:
+    """PHANTOM's dump as a snapshot in our layout (``sphbench.snapshot``)."""
+    from sphbench.snapshot import write_snapshot
+
+    particles, time = read_dump(path, ic.dim, ic.options.gamma)
     box = tuple(float(hi - lo) for lo, hi in zip(ic.options.lower, ic.options.upper,
                                                     strict=True))
-    return write_snapshot(out, particles, float(frame.params["time"]),
+    return write_snapshot(out, particles, time,
                           dict(ic.parameters, code=NAME), box, lower=ic.options.lower,
                           boundary=ic.options.boundary)
 
