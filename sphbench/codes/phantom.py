@@ -40,7 +40,7 @@ from sphbench.score import unscorable
 NAME = "phantom"
 ENVIRONMENT = "PHANTOM"
 DIMENSION_ENVIRONMENT = "PHANTOM_DIMENSION"
-FAMILIES = ("shock_tube", "sedov", "noh")
+FAMILIES = ("shock_tube", "sedov", "noh", "gresho")
 #: PHANTOM's particle types (src/main/part.F90).
 GAS, BOUNDARY = 1, 3
 NTYPES = 8
@@ -181,7 +181,9 @@ def read_dump(path: str | os.PathLike, ndim: int, gamma: float):
     x = frame[["x", "y", "z"][:ndim]].to_numpy()[order]
     v = frame[["vx", "vy", "vz"][:ndim]].to_numpy()[order]
     h = frame["h"].to_numpy()[order]
-    mass = frame["mass"].to_numpy()[order]
+    # One particle type only: sarracen keeps its mass in params, not a column.
+    mass = (frame["mass"].to_numpy()[order] if "mass" in frame.columns
+            else np.full(len(frame), float(frame.params["mass"])))
     u = frame["u"].to_numpy()[order]
     # PHANTOM's density is its smoothing length's: rho = m (hfact / h)^D.
     rho = mass * (float(frame.params["hfact"]) / h) ** ndim
