@@ -12,7 +12,9 @@ the file lacks is an error naming the field.
 
 A file that is not HDF5 is read as a PHANTOM dump (sarracen's reader;
 ``sphbench.codes.phantom.read_dump``: density from h, boundary particles
-frozen).  Not yet: special-relativistic snapshots, families whose analysis needs the run's time series
+frozen).  Special-relativistic snapshots carry CanonicalMomentum and
+CanonicalEnergy beside the primitives (Density is the computing-frame N).
+Not yet: families whose analysis needs the run's time series
 (a monitor), and the conservation figures of gravitating runs (the total
 potential energy is not in a snapshot); each is an error or left out of
 ``conservation``, saying so.
@@ -38,6 +40,9 @@ REQUIRED = ("Coordinates", "Velocities", "Masses", "Density", "InternalEnergy",
 #: The names SWIFT (since 0.8.3) gives the same fields.
 SWIFT_NAMES = {"Density": "Densities", "InternalEnergy": "InternalEnergies",
                "SmoothingLength": "SmoothingLengths", "Pressure": "Pressures"}
+#: The evolved variables of the special-relativistic core (S, epsilon), which
+#: its snapshots hold beside the primitives.
+RELATIVISTIC = ("CanonicalMomentum", "CanonicalEnergy")
 
 
 class SnapshotError(ValueError):
@@ -95,14 +100,29 @@ def read_state(path: str | os.PathLike, options, dim: int) -> SnapshotState:
             x = group["Coordinates"][:, :ndim]
             v = group["Velocities"][:, :ndim] if "Velocities" in group else np.zeros_like(x)
             sinks = PointMasses.create(x, v, group["Masses"][...])
-    if options.relativistic or "CanonicalMomentum" in fields:
-        raise SnapshotError("scoring special-relativistic snapshots is not supported yet")
+    relativistic = options.relativistic
+    evolved = [name for name in RELATIVISTIC if name in fields]
+    if evolved and not relativistic:
+        raise SnapshotError(f"{path} holds special-relativistic variables "
+                            f"({', '.join(evolved)}), but the case is Newtonian")
+    if relativistic and len(evolved) < len(RELATIVISTIC):
+        missing = [name for name in RELATIVISTIC if name not in fields]
+        raise SnapshotError(f"{path}: a special-relativistic case needs PartType0/"
+                            f"{', '.join(missing)}, which the file lacks")
     x = fields["Coordinates"][:, :ndim]
     frozen = fields.get("IsBoundary", np.zeros(len(x))).astype(np.intc)
     particles = Particles.create(x, fields["Velocities"][:, :ndim], fields["Masses"],
                                  fields["InternalEnergy"], fields["Density"],
                                  h=fields["SmoothingLength"], frozen=frozen)
     rho, u = particles.rho, particles.u
+    if relativistic:
+        # Density is the computing-frame N; the evolved S and epsilon are what
+        # the conserved totals sum (Simulation.conserved).
+        particles.momentum = fields["CanonicalMomentum"][:, :ndim].astype(np.float64)
+        particles.energy = fields["CanonicalEnergy"].astype(np.float64)
+        if "Pressure" not in fields:
+            raise SnapshotError(f"{path}: a special-relativistic case needs "
+                                f"PartType0/Pressure, which the file lacks")
     # Codes that do not write the pressure: the case's ideal gas, P = (gamma - 1) rho u.
     particles.pressure = (fields["Pressure"].astype(np.float64) if "Pressure" in fields
                           else (options.gamma - 1.0) * rho * u)
@@ -126,7 +146,7 @@ def _read_phantom_state(path: Path, options, dim: int) -> SnapshotState:
                             f"a PHANTOM dump sarracen can read ({type(error).__name__}: "
                             f"{error})") from None
     if options.relativistic:
-        raise SnapshotError("scoring special-relativistic snapshots is not supported yet")
+        raise SnapshotError(f"{path}: a PHANTOM dump holds no special-relativistic variables")
     particles.sound_speed = np.sqrt(options.gamma * particles.pressure / particles.rho)
     return SnapshotState(particles, options, time, PointMasses.none(dim))
 
@@ -138,8 +158,6 @@ def unscorable(case: Case, dim: int) -> str | None:
         return "its analysis needs the run's time series, which a snapshot does not hold"
     if dim not in case.dims:
         return f"it has no {dim}-D set-up (only {', '.join(f'{d}-D' for d in sorted(case.dims))})"
-    if case.options(case.parameters, dim).relativistic:
-        return "special-relativistic snapshots are not scored yet"
     return None
 
 

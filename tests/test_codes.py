@@ -31,6 +31,7 @@ def _cli(*args, env=None):
     ("sod", 1, None, {}),
     ("noh", 2, 16, {"t_end": 0.1}),
     ("polytrope", 3, 5, {"t_end": 0.5, "relax_time": 0.5}),
+    ("sr_shock_tube_1", 1, 200, {"t_end": 0.1}),
 ])
 def test_sphcore_through_its_adapter_matches_the_python_run(tmp_path, name, dim, resolution,
                                                            overrides):
@@ -62,7 +63,7 @@ def test_unsupported_cases_and_missing_executables():
     sphcore = adapter("sphcore")
     assert "time series" in sphcore.unsupported(load_case("kh_triggered"), 2)
     assert "t_end = 0" in sphcore.unsupported(load_case("lattice_density"), 1)
-    assert "special-relativistic" in sphcore.unsupported(load_case("sr_shock_tube_1"), 1)
+    assert sphcore.unsupported(load_case("sr_shock_tube_1"), 1) is None
     assert sphcore.unsupported(load_case("sod"), 3) is None
     with pytest.raises(CodeError, match="does not exist or cannot run"):
         sphcore.find_executable("/no/such/sphcore")
@@ -161,7 +162,7 @@ def test_swift_offers_what_it_can_express():
     assert "3-D" in swift.unsupported(load_case("sod"), 1)
     assert "time series" in swift.unsupported(load_case("kh_triggered"), 2)
     assert "not mapped" in swift.unsupported(load_case("polytrope"), 3)
-    assert "special-relativistic" in swift.unsupported(load_case("sr_shock_tube_1"), 1)
+    assert "not mapped" in swift.unsupported(load_case("sr_shock_tube_1"), 1)
     with pytest.raises(CodeError, match="does not exist or cannot run"):
         swift.find_executable("/no/such/swift")
 

@@ -26,6 +26,8 @@ def _cli(*args, cwd=None):
     ("sod", 1, None, {}),
     ("gresho", 2, 16, {"t_end": 0.1}),
     ("sedov_3d", 3, 12, {"t_end": 0.02}),
+    ("sr_shock_tube_1", 1, 200, {"t_end": 0.1}),
+    ("sr_square", 2, 40, {"t_end": 0.01}),
 ])
 def test_score_of_a_run_snapshot_reproduces_the_run(tmp_path, name, dim, resolution, overrides):
     case = load_case(name)
@@ -66,6 +68,17 @@ def test_snapshots_that_cannot_be_scored(tmp_path):
     snapshot = tmp_path / "snapshot_final.h5"
     with pytest.raises(SnapshotError, match="is 1-D, the case was asked in 2-D"):
         score(case, snapshot, 2, resolution=100)
+    # A Newtonian snapshot is not a special-relativistic run, nor the reverse.
+    with pytest.raises(SnapshotError, match="needs PartType0/CanonicalMomentum, "
+                                            "CanonicalEnergy, which the file lacks"):
+        score(load_case("sr_shock_tube_1"), snapshot, 1, resolution=200)
+    relativistic = tmp_path / "relativistic.h5"
+    shutil.copy(snapshot, relativistic)
+    with h5py.File(relativistic, "a") as f:
+        f["PartType0/CanonicalEnergy"] = f["PartType0/InternalEnergy"][...]
+    with pytest.raises(SnapshotError, match="holds special-relativistic variables "
+                                            r"\(CanonicalEnergy\), but the case is Newtonian"):
+        score(case, relativistic, 1, resolution=160)
     broken = tmp_path / "no_density.h5"
     shutil.copy(snapshot, broken)
     with h5py.File(broken, "a") as f:
