@@ -244,8 +244,8 @@ def test_phantom_dump_and_the_way_back(tmp_path):
     phantom = adapter("phantom")
 
     ic = set_up(load_case("sod_wide"), 3, 16)
-    lower, upper, _ = phantom._domain(ic.options, ic.particles.x, ic.particles.h,
-                                      ic.options.support_radius)
+    lower, upper = phantom._domain(ic.options, ic.particles.x, ic.particles.h,
+                                   ic.options.support_radius)
     boundary = phantom._write_dump(tmp_path / "ic_00000.tmp", ic, lower, upper)
     assert boundary == int(ic.particles.frozen.sum()) > 0
     frame = sarracen.read_phantom(str(tmp_path / "ic_00000.tmp"))

@@ -28,14 +28,13 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 
 from sphbench.cases import Case
-from sphbench.score import unscorable
+from sphbench.codes import peers
 
 NAME = "phantom"
 ENVIRONMENT = "PHANTOM"
@@ -49,60 +48,24 @@ PREFIX = "ic"
 
 def find_executable(path: str | None = None) -> Path:
     """``path``, else $PHANTOM, else ``phantom`` on PATH."""
-    from sphbench.codes import CodeError
-
-    candidate = path or os.environ.get(ENVIRONMENT) or shutil.which("phantom")
-    if not candidate:
-        raise CodeError("no PHANTOM executable: give its path (--code-path) or set $PHANTOM "
-                        "(build it with `make SETUP=shock phantom`; README)")
-    found = Path(candidate)
-    if not (found.is_file() and os.access(found, os.X_OK)):
-        raise CodeError(f"PHANTOM executable {str(found)!r} does not exist or cannot run")
-    return found
+    return peers.find_executable("PHANTOM", path, ENVIRONMENT, "phantom",
+                                 "build it with `make SETUP=shock phantom`")
 
 
 def build_dimension() -> int:
-    return int(os.environ.get(DIMENSION_ENVIRONMENT, "3"))
+    return peers.build_dimension(DIMENSION_ENVIRONMENT)
 
 
 def unsupported(case: Case, dim: int) -> str | None:
     """Why PHANTOM's run of the case cannot be made or scored, or None."""
-    reason = unscorable(case, dim)
-    if reason:
-        return reason
-    if case.family not in FAMILIES:
-        return (f"family {case.family!r} is not mapped to PHANTOM (the adapter maps "
-                f"{', '.join(FAMILIES)})")
-    if dim != build_dimension():
-        return (f"the PHANTOM build is {build_dimension()}-D (${DIMENSION_ENVIRONMENT}); its "
-                f"dimension is fixed when it is compiled")
-    params = case.parameters
-    if not float(params["t_end"]) > 0.0:
-        return "t_end = 0: there is nothing to run"
-    if params.get("wall", "frozen") != "frozen":
-        return "mirror walls have no PHANTOM counterpart"
-    options = case.options(params, dim)
-    if options.self_gravity != "none" or options.external_potential != "none" \
-            or any(options.gravity):
-        return "gravity is not mapped to PHANTOM"
-    return None
+    return peers.hydro_only(case, dim, "PHANTOM", FAMILIES, DIMENSION_ENVIRONMENT)
 
 
 def _domain(options, x: np.ndarray, h: np.ndarray, support: float):
-    """PHANTOM's periodic box (lower and upper corners) and the shift into
-    it: a periodic axis is the case's, an open one twice the particles'
-    extent (at least ten kernel supports)."""
-    ndim = x.shape[1]
-    lower, upper, shift = np.zeros(3), np.ones(3), np.zeros(3)
-    for axis in range(ndim):
-        if options.boundary[axis] == "periodic":
-            lower[axis], upper[axis] = options.lower[axis], options.upper[axis]
-        else:
-            low, high = x[:, axis].min(), x[:, axis].max()
-            extent = max(high - low, 10.0 * support * float(h.max()))
-            lower[axis] = low - 0.5 * extent
-            upper[axis] = lower[axis] + 2.0 * extent
-    return lower, upper, shift
+    """PHANTOM's periodic box (lower and upper corners): open axes twice the
+    particles' extent, at least ten kernel supports (PHANTOM takes any
+    xmin..xmax, so positions need no shift)."""
+    return peers.periodic_box(options, x, 10.0 * support * float(h.max()))
 
 
 def _write_dump(path: Path, ic, lower: np.ndarray, upper: np.ndarray,
@@ -213,8 +176,8 @@ def run(case: Case, dim: int, resolution: int, overrides: dict, work: Path, exec
     from sphbench.ic_export import set_up
 
     ic = set_up(case, dim, resolution, overrides)
-    lower, upper, _ = _domain(ic.options, ic.particles.x, ic.particles.h,
-                              ic.options.support_radius)
+    lower, upper = _domain(ic.options, ic.particles.x, ic.particles.h,
+                           ic.options.support_radius)
     _write_dump(work / f"{PREFIX}_00000.tmp", ic, lower, upper)
     env = dict(os.environ)
     if threads is not None:

@@ -39,7 +39,7 @@ import h5py
 import numpy as np
 
 from sphbench.cases import Case
-from sphbench.score import unscorable
+from sphbench.codes import peers
 
 NAME = "swift"
 #: Environment variables: the executable, and the hydro dimension it was built for.
@@ -64,65 +64,36 @@ SNAPSHOT_BASENAME = "snapshot"
 
 def find_executable(path: str | None = None) -> Path:
     """``path``, else $SWIFT, else ``swift`` on PATH."""
-    from sphbench.codes import CodeError
-
-    candidate = path or os.environ.get(ENVIRONMENT) or shutil.which("swift")
-    if not candidate:
-        raise CodeError("no SWIFT executable: give its path (--code-path) or set $SWIFT "
-                        "(build SWIFT with --with-forcing=boundary-particles; README)")
-    found = Path(candidate)
-    if not (found.is_file() and os.access(found, os.X_OK)):
-        raise CodeError(f"SWIFT executable {str(found)!r} does not exist or cannot run")
-    return found
+    return peers.find_executable("SWIFT", path, ENVIRONMENT, "swift",
+                                 "build SWIFT with --with-forcing=boundary-particles")
 
 
 def build_dimension() -> int:
-    return int(os.environ.get(DIMENSION_ENVIRONMENT, "3"))
+    return peers.build_dimension(DIMENSION_ENVIRONMENT)
 
 
 def unsupported(case: Case, dim: int) -> str | None:
     """Why SWIFT's run of the case cannot be made or scored, or None."""
-    reason = unscorable(case, dim)
+    reason = peers.hydro_only(case, dim, "SWIFT", FAMILIES, DIMENSION_ENVIRONMENT)
     if reason:
         return reason
-    if case.family not in FAMILIES:
-        return (f"family {case.family!r} is not mapped to SWIFT (the adapter maps "
-                f"{', '.join(FAMILIES)})")
-    if dim != build_dimension():
-        return (f"the SWIFT build is {build_dimension()}-D (${DIMENSION_ENVIRONMENT}); its "
-                f"hydro dimension is fixed when it is compiled")
-    params = case.parameters
-    if not float(params["t_end"]) > 0.0:
-        return "t_end = 0: there is nothing to run"
-    gamma = float(params.get("gamma", GAMMA))
+    gamma = float(case.parameters.get("gamma", GAMMA))
     if abs(gamma - GAMMA) > 1e-12:
         return f"gamma = {gamma:g}, but SWIFT is built for 5/3"
-    if params.get("wall", "frozen") != "frozen":
-        return "mirror walls have no SWIFT counterpart"
-    options = case.options(params, dim)
-    if options.self_gravity != "none" or options.external_potential != "none" \
-            or any(options.gravity):
-        return "gravity is not mapped to SWIFT"
     return None
 
 
 def _domain(options, x: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
-    """SWIFT's box and the shift into it: (box, shift, periodic)."""
-    periodic_axes = [b == "periodic" for b in options.boundary]
-    box, shift = np.ones(3), np.zeros(3)
+    """SWIFT's box [0, L), the shift into it and whether it is periodic (SWIFT
+    is periodic on every axis or none): open axes twice the particles'
+    extent (at least ten h), unused axes of a 1D or 2D case of length 1."""
     ndim = x.shape[1]
-    for axis in range(3):
-        if axis >= ndim:
-            continue
-        if periodic_axes[axis]:
-            box[axis] = options.upper[axis] - options.lower[axis]
-            shift[axis] = -options.lower[axis]
-        else:
-            low, high = x[:, axis].min(), x[:, axis].max()
-            extent = max(high - low, 10.0 * float(h.max()))
-            box[axis] = 2.0 * extent
-            shift[axis] = 0.5 * extent - low
-    return box, shift, any(periodic_axes[:ndim])
+    lower, upper = peers.periodic_box(options, x, 10.0 * float(h.max()))
+    shift = np.zeros(3)
+    shift[:ndim] = -lower[:ndim]
+    box = np.ones(3)
+    box[:ndim] = upper[:ndim] - lower[:ndim]
+    return box, shift, any(b == "periodic" for b in options.boundary[:ndim])
 
 
 def _check_cells(case: Case, ic, box: np.ndarray, periodic: bool) -> None:
