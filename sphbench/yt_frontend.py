@@ -78,9 +78,13 @@ def domain(filename) -> tuple[np.ndarray, np.ndarray, list[bool]]:
         gas = handle["PartType0"]
         positions = [gas["Coordinates"][...]]
         reach = float(np.max(gas["SmoothingLength"][...], initial=0.0))
-        for group in ("PartType5",):
-            if group in handle and "Coordinates" in handle[group]:
-                positions.append(handle[group]["Coordinates"][...])
+        if "PartType5" in handle and "Coordinates" in handle["PartType5"]:
+            sinks = handle["PartType5"]
+            positions.append(sinks["Coordinates"][...])
+            # A sink reaches as far as its accretion radius or softening.
+            for name in ("AccretionRadii", "Softenings"):
+                if name in sinks:
+                    reach = max(reach, float(np.max(sinks[name][...], initial=0.0)))
     positions = np.concatenate(positions)
     left, right = lower.copy(), upper.copy()
     periodic = []
@@ -92,8 +96,10 @@ def domain(filename) -> tuple[np.ndarray, np.ndarray, list[bool]]:
             periodic.append(True)
         else:
             # Kernel support of M6/C6 is up to 3h: keep every particle's
-            # smoothing sphere inside the domain.
-            margin = 3.0 * reach
+            # smoothing sphere inside the domain (and a point mass, which
+            # has none, off its edge).
+            margin = 3.0 * reach if reach > 0 else 1e-6 * max(float(np.ptp(
+                positions[:, axis])) if positions.size else 0.0, 1.0)
             if positions.size:
                 left[axis] = min(left[axis], positions[:, axis].min() - margin)
                 right[axis] = max(right[axis], positions[:, axis].max() + margin)

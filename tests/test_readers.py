@@ -89,3 +89,19 @@ def test_yt_leaves_other_files_to_other_frontends(tmp_path):
     assert not SphbenchDataset._is_valid(str(path))
     (tmp_path / "text.hdf5").write_text("not HDF5")
     assert not SphbenchDataset._is_valid(str(tmp_path / "text.hdf5"))
+
+
+def test_yt_loads_point_masses(tmp_path):
+    """The sinks of PartType5 are inside yt's domain and read as written."""
+    from sphbench.ic_export import export
+
+    path = tmp_path / "ic.hdf5"
+    export("kepler_binary", path)
+    with h5py.File(path, "r") as f:
+        sinks = f["PartType5/Coordinates"][...]
+    ds = yt.load(str(path))
+    data = ds.all_data()
+    order = np.argsort(np.asarray(data["PartType5", "ParticleIDs"]))
+    np.testing.assert_array_equal(np.asarray(data["PartType5", "Coordinates"])[order], sinks)
+    assert np.all(sinks > np.asarray(ds.domain_left_edge))
+    assert np.all(sinks < np.asarray(ds.domain_right_edge))
