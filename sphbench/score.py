@@ -4,7 +4,10 @@
 layout (which SWIFT, GADGET-4, sphcore and ``sphbench run`` write), builds
 the state a family's ``analyze`` reads (particles, options, time, sinks),
 and applies the case's metrics and gates as ``sphbench run`` does, writing
-the same ``result.json``.  The options (box, boundaries, gamma, ...) are
+the same ``result.json``.  Units come from the file (``/Units``, or a
+PHANTOM dump's udist, umass, utime) and are converted to the case's, which
+are cgs (our problems are dimensionless and our writers record 1 cgs per
+code unit).  The options (box, boundaries, gamma, ...) are
 those the case's own set-up makes at that resolution; the time is the
 snapshot's; particle types: gas in PartType0 (boundary particles flagged by
 ``IsBoundary``), point masses in PartType5.  What the analysis needs and
@@ -70,6 +73,35 @@ def _attribute(group, name: str, path):
     return value[0] if value.size else value
 
 
+def unit_factors(length: float, mass: float, time: float, ndim: int) -> dict[str, float]:
+    """Factors that take each field from a file's units (its length, mass and
+    time unit in cgs) to the case's, which are cgs: our problems are
+    dimensionless and our writers record 1 cgs per code unit.  A density is
+    mass per length^D, a pressure energy per length^D."""
+    velocity = length / time
+    return {"Coordinates": length, "SmoothingLength": length, "Velocities": velocity,
+            "Masses": mass, "Density": mass / length**ndim, "InternalEnergy": velocity**2,
+            "Pressure": mass * velocity**2 / length**ndim, "Potentials": velocity**2,
+            "CanonicalMomentum": velocity, "CanonicalEnergy": velocity**2}
+
+
+def _unit_system(f, path) -> tuple[float, float, float]:
+    """The file's units of length, mass and time in cgs (``/Units``, as SWIFT
+    writes them); a file without ``/Units`` is in code units (1)."""
+    if "Units" not in f:
+        return 1.0, 1.0, 1.0
+    units = f["Units"].attrs
+    values = []
+    for key in ("Unit length in cgs (U_L)", "Unit mass in cgs (U_M)", "Unit time in cgs (U_t)"):
+        if key not in units:
+            raise SnapshotError(f"{path}: /Units lacks {key!r}")
+        value = float(np.asarray(units[key]).reshape(-1)[0])
+        if not (np.isfinite(value) and value > 0):
+            raise SnapshotError(f"{path}: /Units {key!r} = {value!r} is not a positive number")
+        values.append(value)
+    return tuple(values)
+
+
 def read_state(path: str | os.PathLike, options, dim: int) -> SnapshotState:
     """The gas (and point masses) of a snapshot as a :class:`SnapshotState`."""
     path = Path(path)
@@ -94,12 +126,19 @@ def read_state(path: str | os.PathLike, options, dim: int) -> SnapshotState:
         if missing:
             raise SnapshotError(f"{path}: the analysis needs PartType0/{', '.join(missing)}, "
                                 f"which the file lacks")
+        length, mass, clock = _unit_system(f, path)
+        time *= clock
+        to_case = unit_factors(length, mass, clock, ndim)
+        for name, factor in to_case.items():
+            if name in fields and factor != 1.0:
+                fields[name] = fields[name] * factor
         sinks = None
         if "PartType5" in f and "Masses" in f["PartType5"]:
             group = f["PartType5"]
-            x = group["Coordinates"][:, :ndim]
-            v = group["Velocities"][:, :ndim] if "Velocities" in group else np.zeros_like(x)
-            sinks = PointMasses.create(x, v, group["Masses"][...])
+            x = group["Coordinates"][:, :ndim] * to_case["Coordinates"]
+            v = (group["Velocities"][:, :ndim] * to_case["Velocities"] if "Velocities" in group
+                 else np.zeros_like(x))
+            sinks = PointMasses.create(x, v, group["Masses"][...] * to_case["Masses"])
     relativistic = options.relativistic
     evolved = [name for name in RELATIVISTIC if name in fields]
     if evolved and not relativistic:

@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 import h5py
+import numpy as np
 import pytest
 
 from sphbench.cases import load_case
@@ -60,6 +61,36 @@ def test_score_of_a_sphcore_snapshot_equals_the_python_run(tmp_path):
     python = run_case(load_case("sod"), 1, threads=1)
     assert scored["metrics"] == python["metrics"]
     assert scored["passed"] and len(scored["gates"]) == 3
+
+
+def test_units_are_taken_from_the_file(tmp_path):
+    """A snapshot in other units (/Units as SWIFT writes them) scores as the
+    same run in the case's: here lengths in units of 2 cm, masses of 3 g,
+    times of 0.5 s, every field and the time divided accordingly."""
+    case = load_case("sod")
+    run = run_case(case, 1, resolution=160, overrides={"t_end": 0.05}, out_dir=tmp_path)
+    original = tmp_path / "snapshot_final.h5"
+    scaled = tmp_path / "scaled.h5"
+    shutil.copy(original, scaled)
+    from sphbench.score import unit_factors
+    length, mass, clock = 2.0, 3.0, 0.5
+    factors = unit_factors(length, mass, clock, 1)
+    with h5py.File(scaled, "a") as f:
+        for key, value in (("Unit length in cgs (U_L)", length), ("Unit mass in cgs (U_M)", mass),
+                           ("Unit time in cgs (U_t)", clock)):
+            f["Units"].attrs[key] = np.array([value])
+        for name, factor in factors.items():
+            if name in f["PartType0"]:
+                f["PartType0"][name][...] = f["PartType0"][name][...] / factor
+        f["Header"].attrs["Time"] = f["Header"].attrs["Time"] / clock
+    scored = score(case, scaled, 1, resolution=160, overrides={"t_end": 0.05})
+    assert scored["t_end"] == pytest.approx(run["t_end"], rel=1e-15)
+    for metric, value in run["metrics"].items():
+        assert scored["metrics"][metric] == pytest.approx(value, rel=1e-12), metric
+    with h5py.File(scaled, "a") as f:
+        f["Units"].attrs["Unit time in cgs (U_t)"] = np.array([-1.0])
+    with pytest.raises(SnapshotError, match="is not a positive number"):
+        score(case, scaled, 1, resolution=160)
 
 
 def test_snapshots_that_cannot_be_scored(tmp_path):

@@ -150,12 +150,18 @@ def read_dump(path: str | os.PathLike, ndim: int, gamma: float):
     u = frame["u"].to_numpy()[order]
     # PHANTOM's density is its smoothing length's: rho = m (hfact / h)^D.
     rho = mass * (float(frame.params["hfact"]) / h) ** ndim
+    # The dump's units (udist, umass, utime in cgs) to the case's (cgs).
+    from sphbench.score import unit_factors
+    units = [float(frame.params.get(key, 1.0)) for key in ("udist", "umass", "utime")]
+    factors = unit_factors(*units, ndim)
+    x, h, v = x * factors["Coordinates"], h * factors["SmoothingLength"], v * factors["Velocities"]
+    mass, u, rho = mass * factors["Masses"], u * factors["InternalEnergy"], rho * factors["Density"]
     itype = frame["itype"].to_numpy()[order] if "itype" in frame.columns \
         else np.full(len(frame), GAS)
     particles = Particles.create(x, v, mass, u, rho, h=h,
                                  frozen=(itype == BOUNDARY).astype(np.intc))
     particles.pressure = (gamma - 1.0) * rho * u
-    return particles, float(frame.params["time"])
+    return particles, float(frame.params["time"]) * units[2]
 
 
 def _read_dump(path: Path, out: Path, ic) -> Path:
