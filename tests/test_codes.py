@@ -15,6 +15,7 @@ import pytest
 from sphbench.cases import load_case
 from sphbench.codes import CodeError, adapter, run_with_code
 from sphbench.history import History
+from test_nightly import TUBE
 from sphbench.runner import run_case
 from test_sphcore import SPHCORE
 
@@ -91,24 +92,13 @@ def test_suite_through_sphcore(tmp_path):
     assert entry["metrics"] == python["metrics"]
 
 
-TUBE = """name = "tube"
-family = "shock_tube"
-description = "Tiny Sod tube"
-[parameters]
-t_end = 0.05
-[dim.1]
-resolution = 160
-gate.l1_rho = { max = 1.0 }
-"""
-
-
 @needs_sphcore
 def test_nightly_runs_two_codes_side_by_side(tmp_path):
     """`nightly --code sphbench,sphcore`: both codes' cases in one run of the
     history, each compared with its own baseline, and the report's table of
     the codes side by side with the speed ratio and the overlaid profiles."""
     (tmp_path / "cases").mkdir()
-    (tmp_path / "cases" / "tube.toml").write_text(TUBE)
+    (tmp_path / "cases" / "b_tube.toml").write_text(TUBE)
     env = dict(os.environ, SPHBENCH_CASES=str(tmp_path / "cases"),
                SPHBENCH_DB=str(tmp_path / "history.sqlite"))
     args = ("nightly", "--code", "sphbench,sphcore", "--code-path", f"sphcore={SPHCORE}",
@@ -129,7 +119,7 @@ def test_nightly_runs_two_codes_side_by_side(tmp_path):
     section = html[html.index('<section id="codes"'):]
     section = section[:section.index("</section>")]
     assert "<th>sphbench</th><th>sphcore</th>" in section and "x)" in section
-    assert (tmp_path / "report1" / "figures" / "case-tube-1d-codes.png").is_file()
+    assert (tmp_path / "report1" / "figures" / "case-b_tube-1d-codes.png").is_file()
     second = _cli(*args, "--no-report", env=env)
     assert second.returncode == 0, second.stdout + second.stderr
     with History(tmp_path / "history.sqlite") as history:

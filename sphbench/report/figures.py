@@ -31,34 +31,13 @@ def _save(fig, path: Path) -> Path:
 
 def profiles_figure(profiles: dict[str, np.ndarray], title: str, path: Path) -> Path | None:
     """Particle values (dots) against the exact solution (line), per quantity."""
-    axis_name = "x" if "x" in profiles else "r" if "r" in profiles else None
-    quantities = [k for k in profiles if f"{k}_exact" in profiles]
-    if axis_name is None or not quantities:
-        return None
-    coordinate = profiles[axis_name]
-    columns = min(2, len(quantities))
-    rows = -(-len(quantities) // columns)
-    fig, axes = plt.subplots(rows, columns, figsize=(WIDTH_IN, 2.3 * rows), squeeze=False)
-    for ax, name in zip(axes.flat, quantities, strict=False):
-        ax.plot(coordinate, profiles[name], ".", ms=3.0, alpha=0.7, color="tab:blue",
-                label="SPH", rasterized=True)
-        order = np.argsort(coordinate, kind="stable")
-        ax.plot(coordinate[order], profiles[f"{name}_exact"][order], "-", lw=1.2,
-                color="black", label="exact")
-        ax.set_xlabel(axis_name)
-        ax.set_ylabel(_LABELS.get(name, name))
-    for ax in list(axes.flat)[len(quantities):]:
-        ax.set_visible(False)
-    axes.flat[0].legend(fontsize=8, loc="best")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    return _save(fig, path)
+    return code_profiles_figure({"SPH": profiles}, title, path)
 
 
 def code_profiles_figure(by_code: dict[str, dict[str, np.ndarray]], title: str,
                          path: Path) -> Path | None:
-    """Each code's particle values (dots, one colour per code) overlaid on
-    the exact solution (line), per quantity the codes share."""
+    """Each code's particle values (one colour and marker per code) overlaid
+    on the exact solution (line), per quantity the codes share."""
     first = next(iter(by_code.values()))
     axis_name = "x" if "x" in first else "r" if "r" in first else None
     quantities = [k for k in first if f"{k}_exact" in first
@@ -74,7 +53,7 @@ def code_profiles_figure(by_code: dict[str, dict[str, np.ndarray]], title: str,
     for ax, name in zip(axes.flat, quantities, strict=False):
         for i, (code, profiles) in enumerate(by_code.items()):
             ax.plot(profiles[axis_name], profiles[name], markers[i % len(markers)],
-                    ms=3.0, mew=0.6, alpha=0.6, color=colours[i % len(colours)], label=code,
+                    ms=3.0, mew=0.6, alpha=0.7, color=colours[i % len(colours)], label=code,
                     rasterized=True)
         coordinate = first[axis_name]
         order = np.argsort(coordinate, kind="stable")
