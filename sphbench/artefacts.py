@@ -14,7 +14,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from sphbench.history import IN_PROCESS_CODE
+from sphbench.history import case_key
 from sphbench.snapshot import write_snapshot
 
 PROFILES_FILE = "profiles.h5"
@@ -22,10 +22,7 @@ SNAPSHOT_FILE = "snapshot_final.h5"
 
 
 def case_directory(run_directory: Path, case: str, dim: int, code: str | None = None) -> Path:
-    """``CASE-Dd``, and ``CASE-Dd-CODE`` for a case run by another code than
-    the core in-process."""
-    suffix = f"-{code}" if code and code != IN_PROCESS_CODE else ""
-    return Path(run_directory) / f"{case}-{dim}d{suffix}"
+    return Path(run_directory) / case_key(case, dim, code)
 
 
 def write_case_artefacts(run_directory: Path, entry: dict) -> Path | None:

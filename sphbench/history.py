@@ -39,6 +39,13 @@ SCHEMA_VERSION = 3
 #: The code that ran a case when none is named: the core in this process
 #: (sphbench.codes.IN_PROCESS).
 IN_PROCESS_CODE = "sphbench"
+
+
+def case_key(case: str, dim: int, code: str | None = None) -> str:
+    """``CASE-Dd``, and ``CASE-Dd-CODE`` for a case run by another code than
+    the core in-process: a work unit's key and its artefacts' directory."""
+    return f"{case}-{dim}d" + ("" if code in (None, IN_PROCESS_CODE) else f"-{code}")
+
 #: What each schema version changed, applied in order to an older file:
 #: statements, or ("rebuild", table) for a table whose keys changed, which
 #: SQLite can only alter by copying it into the table of SCHEMA (its columns

@@ -12,7 +12,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from sphbench.history import IN_PROCESS_CODE
+from sphbench.history import IN_PROCESS_CODE, case_key
 
 _STYLE = {"passed": "green", "xfailed": "yellow", "failed": "bold red", "error": "bold red"}
 
@@ -60,11 +60,8 @@ class SuiteProgress:
         self.progress.update(self.case_tasks[key], completed=100 * fraction)
 
     def finished(self, entry: dict) -> None:
-        code = entry.get("code", IN_PROCESS_CODE)
-        # The work unit's key (sphbench.suite.WorkUnit.key).
-        key = f"{entry['case']}-{entry['dim']}d" + ("" if code == IN_PROCESS_CODE
-                                                    else f"-{code}")
-        task = self.case_tasks.pop(key, None)
+        task = self.case_tasks.pop(case_key(entry["case"], entry["dim"], entry.get("code")),
+                                   None)
         if task is not None:
             self.progress.remove_task(task)
         self.progress.advance(self.suite_task)

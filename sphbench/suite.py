@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sphbench.cases import catalogue, load_case
-from sphbench.history import IN_PROCESS_CODE
+from sphbench.history import IN_PROCESS_CODE, case_key
 from sphbench.problems import family
 from sphbench.processes import end_with_parent
 
@@ -61,7 +61,7 @@ class WorkUnit:
 
     @property
     def key(self) -> str:
-        return f"{self.case}-{self.dim}d" + (f"-{self.code}" if self.code else "")
+        return case_key(self.case, self.dim, self.code)
 
 
 def work_units(tier: str = "quick", threads: int | None = None, cases=None,

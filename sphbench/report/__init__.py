@@ -20,7 +20,7 @@ from pathlib import Path
 from jinja2 import Environment, FileSystemLoader, StrictUndefined
 
 from sphbench.artefacts import read_profiles
-from sphbench.history import IN_PROCESS_CODE, History, now_utc
+from sphbench.history import IN_PROCESS_CODE, History, case_key, now_utc
 from sphbench.regress import relative_change
 from sphbench.report import figures
 
@@ -71,8 +71,7 @@ def _percent(value) -> str:
 
 
 def _anchor(case: str, dim: int, code: str = IN_PROCESS_CODE) -> str:
-    suffix = "" if code == IN_PROCESS_CODE else f"-{code}"
-    return f"case-{case}-{dim}d{suffix}".replace(" ", "-")
+    return f"case-{case_key(case, dim, code)}".replace(" ", "-")
 
 
 def _label(case: str, dim: int, code: str = IN_PROCESS_CODE) -> str:
