@@ -72,9 +72,8 @@ def domain(filename) -> tuple[np.ndarray, np.ndarray, list[bool]]:
                               (3,)).copy()
         lower = np.asarray(parameters.get("lower", np.zeros(3)), dtype=np.float64).reshape(-1)
         upper = np.asarray(parameters.get("upper", lower + box), dtype=np.float64).reshape(-1)
-        boundary = parameters.get("boundary", '["open", "open", "open"]')
-        boundary = json.loads(_text(boundary)) if not isinstance(boundary, np.ndarray) \
-            or boundary.dtype.kind in "SO" else list(boundary)
+        # Both writers record it as JSON text (sphbench.snapshot, io_hdf5.f90).
+        boundary = json.loads(_text(parameters.get("boundary", '["open", "open", "open"]')))
         gas = handle["PartType0"]
         positions = [gas["Coordinates"][...]]
         reach = float(np.max(gas["SmoothingLength"][...], initial=0.0))
