@@ -17,6 +17,10 @@ module api
   use sph_driver, only: driver_configure, driver_options, driver_derivatives, driver_step, &
                         driver_sr_derivatives, driver_sr_step, driver_part, driver_accrete
   use sph_sr_step, only: sr_recover_all
+  use sph_metric, only: metric_t, METRIC_MINKOWSKI, METRIC_KERR, metric_at, &
+                        metric_derivatives, spheroidal_radius
+  use sph_gr_primitives, only: gr_conserved, gr_recover
+  use sph_sr_primitives, only: RECOVER_OK
   use sph_gradients, only: field_gradient
   use sph_ordering, only: sort_morton => morton_order
   use sph_threads, only: team_size
@@ -30,7 +34,7 @@ module api
   public :: configure, derivatives, step, kernel_values, support_radius
   public :: neighbour_lists, gradient_estimate, copy_array, set_threads, max_threads, &
             step_threads
-  public :: sr_derivatives, sr_step, sr_primitives
+  public :: sr_derivatives, sr_step, sr_primitives, gr_metric, gr_primitives, gr_conserved_values
   public :: evaluate_part, last_step_seconds, morton_order
   public :: softened_kernel, gravity_field, accrete
 
@@ -48,13 +52,15 @@ contains
                        reconstruction, physics, sr_dissipation, cond_signal, self_gravity, &
                        gravitational_constant, opening_angle, softening, softening_length, &
                        free_fall_factor, orbit_factor, external_potential, potential_mass, &
-                       potential_centre, schwarzschild_radius, pairs_per_thread, status, &
-                       message)
+                       potential_centre, schwarzschild_radius, pairs_per_thread, metric, &
+                       black_hole_mass, black_hole_spin, test_particles, status, message)
     integer(c_int), intent(in) :: ndim, kernel, h_max_iterations, formulation, physics
     integer(c_int), intent(in) :: self_gravity, softening, external_potential
     real(c_double), intent(in) :: gravitational_constant, opening_angle, softening_length
     real(c_double), intent(in) :: free_fall_factor, orbit_factor, potential_mass
     real(c_double), intent(in) :: potential_centre(3), schwarzschild_radius, pairs_per_thread
+    integer(c_int), intent(in) :: metric, test_particles
+    real(c_double), intent(in) :: black_hole_mass, black_hole_spin
     integer(c_int), intent(in) :: sr_dissipation, cond_signal
     integer(c_int), intent(in) :: av_switch, cond_switch, gradient, volume, reconstruction
     real(c_double), intent(in) :: volume_exponent
@@ -107,6 +113,10 @@ contains
     opt%potential_centre = potential_centre
     opt%schwarzschild_radius = schwarzschild_radius
     opt%pairs_per_thread = pairs_per_thread
+    opt%metric = metric
+    opt%black_hole_mass = black_hole_mass
+    opt%black_hole_spin = black_hole_spin
+    opt%test_particles = test_particles /= 0
     call driver_configure(opt, stat, message)
     status = stat
   end subroutine configure
@@ -341,6 +351,121 @@ contains
     iterations = used
     status = stat
   end subroutine sr_primitives
+
+  !> The metric at n points x (3, n) (for tests and the accretion boundary):
+  !> g_mu_nu, g^mu_nu (index 1 = t), sqrt(-g), d g_mu_nu / d x^i and the
+  !> spheroidal radius r.  metric = 0 Minkowski, 1 Schwarzschild, 2 Kerr.
+  subroutine gr_metric(metric, mass, spin, n, x, g, g_inverse, sqrt_minus_g, dg, radius, &
+                       status, message)
+    integer(c_int), intent(in) :: metric, n
+    real(c_double), intent(in) :: mass, spin, x(3, n)
+    real(c_double), intent(out) :: g(4, 4, n), g_inverse(4, 4, n), sqrt_minus_g(n)
+    real(c_double), intent(out) :: dg(4, 4, 3, n), radius(n)
+    integer(c_int), intent(out) :: status
+    character(len=256), intent(out) :: message
+    type(metric_t) :: m
+    real(dp) :: g_point(0:3, 0:3), inverse_point(0:3, 0:3), dg_point(0:3, 0:3, 3)
+    integer :: a, stat
+    g = 0.0_dp
+    g_inverse = 0.0_dp
+    sqrt_minus_g = 0.0_dp
+    dg = 0.0_dp
+    radius = 0.0_dp
+    call metric_of(metric, mass, spin, m, stat, message)
+    status = stat
+    if (stat /= SPH_OK) return
+    do a = 1, n
+      call metric_at(m, x(:, a), g_point, inverse_point, sqrt_minus_g(a))
+      call metric_derivatives(m, x(:, a), dg_point)
+      g(:, :, a) = g_point
+      g_inverse(:, :, a) = inverse_point
+      dg(:, :, :, a) = dg_point
+      radius(a) = spheroidal_radius(m, x(:, a))
+    end do
+  end subroutine gr_metric
+
+  !> Primitives (v, u, P, Theta) from S_i, epsilon and N* at positions x with
+  !> the metric (for tests); `pressure` holds first guesses on entry.
+  subroutine gr_primitives(metric, mass, spin, gas_gamma, n, x, momentum, energy, density, &
+                           v, u, pressure, theta, iterations, status, message)
+    integer(c_int), intent(in) :: metric, n
+    real(c_double), intent(in) :: mass, spin, gas_gamma, x(3, n), momentum(3, n), energy(n)
+    real(c_double), intent(in) :: density(n)
+    real(c_double), intent(inout) :: v(3, n), u(n), pressure(n), theta(n)
+    integer(c_int), intent(out) :: iterations(n), status
+    character(len=256), intent(out) :: message
+    type(metric_t) :: m
+    real(dp) :: g_point(0:3, 0:3), inverse_point(0:3, 0:3), sqrt_g
+    integer :: a, stat, failure, used
+    character(len=64) :: text
+    iterations = 0
+    call metric_of(metric, mass, spin, m, stat, message)
+    status = stat
+    if (stat /= SPH_OK) return
+    do a = 1, n
+      call metric_at(m, x(:, a), g_point, inverse_point, sqrt_g)
+      call gr_recover(inverse_point, sqrt_g, gas_gamma, momentum(:, a), energy(a), density(a), &
+                      v(:, a), u(a), pressure(a), theta(a), failure, used)
+      iterations(a) = used
+      if (failure /= RECOVER_OK) then
+        write (text, '(a,i0,a,i0)') 'particle ', a, ': recovery failed with code ', failure
+        call set_error(stat, message, SPH_ERR_INPUT, trim(text))
+        status = stat
+        return
+      end if
+    end do
+  end subroutine gr_primitives
+
+  !> S_i, epsilon and Theta from v, u and N* at positions x (for tests).
+  subroutine gr_conserved_values(metric, mass, spin, gas_gamma, n, x, v, u, density, &
+                                 momentum, energy, theta, status, message)
+    integer(c_int), intent(in) :: metric, n
+    real(c_double), intent(in) :: mass, spin, gas_gamma, x(3, n), v(3, n), u(n), density(n)
+    real(c_double), intent(out) :: momentum(3, n), energy(n), theta(n)
+    integer(c_int), intent(out) :: status
+    character(len=256), intent(out) :: message
+    type(metric_t) :: m
+    real(dp) :: g_point(0:3, 0:3), inverse_point(0:3, 0:3), sqrt_g
+    integer :: a, stat, failure
+    character(len=64) :: text
+    momentum = 0.0_dp
+    energy = 0.0_dp
+    theta = 0.0_dp
+    call metric_of(metric, mass, spin, m, stat, message)
+    status = stat
+    if (stat /= SPH_OK) return
+    do a = 1, n
+      call metric_at(m, x(:, a), g_point, inverse_point, sqrt_g)
+      call gr_conserved(g_point, sqrt_g, gas_gamma, v(:, a), u(a), density(a), momentum(:, a), &
+                        energy(a), theta(a), failure)
+      if (failure /= RECOVER_OK) then
+        write (text, '(a,i0,a)') 'particle ', a, ': velocity not timelike in the metric'
+        call set_error(stat, message, SPH_ERR_INPUT, trim(text))
+        status = stat
+        return
+      end if
+    end do
+  end subroutine gr_conserved_values
+
+  subroutine metric_of(metric, mass, spin, m, status, message)
+    integer(c_int), intent(in) :: metric
+    real(c_double), intent(in) :: mass, spin
+    type(metric_t), intent(out) :: m
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    status = SPH_OK
+    message = ''
+    if (metric < METRIC_MINKOWSKI .or. metric > METRIC_KERR) then
+      call set_error(status, message, SPH_ERR_INPUT, 'unknown metric id')
+    else if (metric /= METRIC_MINKOWSKI .and. .not. mass > 0.0_dp) then
+      call set_error(status, message, SPH_ERR_INPUT, 'black_hole_mass must be positive')
+    else if (.not. abs(spin) <= 1.0_dp) then
+      call set_error(status, message, SPH_ERR_INPUT, 'black_hole_spin must be in [-1, 1]')
+    end if
+    m%kind = metric
+    m%mass = mass
+    m%spin = spin
+  end subroutine metric_of
 
   !> One part of a derivative evaluation alone, for the benchmarks: part 1 =
   !> both neighbour searches of a step, 2 = the h-rho solve, 3 = the force

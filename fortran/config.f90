@@ -4,6 +4,7 @@ module sph_config
   use sph_kinds, only: dp
   use sph_errors, only: SPH_OK, SPH_ERR_INPUT, set_error
   use sph_kernels, only: kernel_is_valid, kernel_support
+  use sph_metric, only: METRIC_MINKOWSKI, METRIC_SCHWARZSCHILD, METRIC_KERR
   use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
   implicit none
   private
@@ -70,6 +71,8 @@ module sph_config
   !> Equations of motion and evolved variables.
   integer, parameter, public :: PHYSICS_NEWTONIAN = 1             !< v, u (sph_hydro)
   integer, parameter, public :: PHYSICS_SPECIAL_RELATIVISTIC = 2  !< S, epsilon (sph_sr_hydro)
+  !> S_i, epsilon on a fixed metric (sph_metric; the SR step with its source terms)
+  integer, parameter, public :: PHYSICS_GENERAL_RELATIVISTIC = 3
 
   !> Self-gravity (sph_gravity_tree).
   integer, parameter, public :: SELF_GRAVITY_NONE = 0
@@ -139,6 +142,14 @@ module sph_config
     !> the neighbours eta implies): smaller steps use fewer threads, since their
     !> parallel regions are too short to share (0: always every thread).
     real(dp) :: pairs_per_thread = 1.0e4_dp
+    !> General-relativistic runs: the background (sph_metric's METRIC_*), the
+    !> hole's mass M and dimensionless spin a / M (Kerr only), and whether the
+    !> particles are test particles (dust on geodesics: no pressure, no
+    !> neighbours) rather than gas.
+    integer :: metric = METRIC_MINKOWSKI
+    real(dp) :: black_hole_mass = 1.0_dp
+    real(dp) :: black_hole_spin = 0.0_dp
+    logical :: test_particles = .false.
   end type sph_options_t
 
   public :: validate_options, uses_cullen_dehnen, implied_neighbours
@@ -221,8 +232,8 @@ contains
               opt%reconstruction /= RECONSTRUCTION_NONE)) then
       call set_error(status, message, SPH_ERR_INPUT, 'matrix gradients, pressure volumes '// &
                      'and reconstruction need the variational formulation')
-    else if (opt%physics /= PHYSICS_NEWTONIAN .and. &
-             opt%physics /= PHYSICS_SPECIAL_RELATIVISTIC) then
+    else if (opt%physics < PHYSICS_NEWTONIAN .or. &
+             opt%physics > PHYSICS_GENERAL_RELATIVISTIC) then
       call set_error(status, message, SPH_ERR_INPUT, 'unknown physics id')
     else if (opt%sr_dissipation /= SR_DISSIPATION_PRESSURE .and. &
              opt%sr_dissipation /= SR_DISSIPATION_JUMP) then
@@ -230,14 +241,16 @@ contains
     else if (opt%physics == PHYSICS_NEWTONIAN .and. &
              opt%sr_dissipation /= SR_DISSIPATION_PRESSURE) then
       call set_error(status, message, SPH_ERR_INPUT, &
-                     'sr_dissipation = jump needs physics = special-relativistic')
-    else if (opt%physics == PHYSICS_SPECIAL_RELATIVISTIC .and. &
+                     'sr_dissipation = jump needs relativistic physics')
+    else if (opt%physics /= PHYSICS_NEWTONIAN .and. &
              opt%cond_signal /= COND_SIGNAL_PRICE) then
       call set_error(status, message, SPH_ERR_INPUT, &
                      'cond_signal = linear or velocity needs physics = newtonian')
-    else if (opt%physics == PHYSICS_SPECIAL_RELATIVISTIC) then
+    else if (opt%physics /= PHYSICS_NEWTONIAN) then
       call check_relativistic()
     end if
+    if (status /= SPH_OK) return
+    call check_metric()
     if (status /= SPH_OK) return
     if (.not. all(ieee_is_finite(opt%gravity))) then
       call set_error(status, message, SPH_ERR_INPUT, 'gravity must be finite')
@@ -265,6 +278,35 @@ contains
     end do
 
   contains
+
+    !> The background metric of general-relativistic runs.
+    subroutine check_metric()
+      if (opt%metric < METRIC_MINKOWSKI .or. opt%metric > METRIC_KERR) then
+        call set_error(status, message, SPH_ERR_INPUT, 'unknown metric id')
+      else if (opt%physics /= PHYSICS_GENERAL_RELATIVISTIC .and. &
+               (opt%metric /= METRIC_MINKOWSKI .or. opt%test_particles)) then
+        call set_error(status, message, SPH_ERR_INPUT, &
+                       'metric and test_particles need physics = general-relativistic')
+      else if (opt%metric == METRIC_MINKOWSKI) then
+        return
+      else if (opt%ndim /= 3) then
+        call set_error(status, message, SPH_ERR_INPUT, &
+                       'a curved metric (schwarzschild, kerr) needs ndim = 3')
+      else if (.not. positive(opt%black_hole_mass)) then
+        call bad_real('black_hole_mass', opt%black_hole_mass)
+      else if (.not. (ieee_is_finite(opt%black_hole_spin) .and. &
+                      abs(opt%black_hole_spin) <= 1.0_dp)) then
+        write (value, '(es12.4)') opt%black_hole_spin
+        call set_error(status, message, SPH_ERR_INPUT, &
+                       'black_hole_spin (a / M) must be in [-1, 1], got '//trim(adjustl(value)))
+      else if (opt%metric == METRIC_SCHWARZSCHILD .and. opt%black_hole_spin /= 0.0_dp) then
+        call set_error(status, message, SPH_ERR_INPUT, &
+                       'metric = schwarzschild has no spin (use metric = kerr)')
+      else if (any(opt%boundary /= BOUNDARY_OPEN)) then
+        call set_error(status, message, SPH_ERR_INPUT, &
+                       'a curved metric needs open boundaries')
+      end if
+    end subroutine check_metric
 
     !> Self-gravity, softening, the time-step factors of gravity and the
     !> external potential.
@@ -335,26 +377,27 @@ contains
       if (opt%gamma > 2.0_dp) then
         ! c_s^2 = Gamma P / (n w) < 1 for every state needs Gamma <= 2.
         call set_error(status, message, SPH_ERR_INPUT, &
-                       'physics = special-relativistic needs gamma <= 2 (causal sound speed)')
+                       'relativistic physics needs gamma <= 2 (causal sound speed)')
       else if (opt%formulation /= FORM_VARIATIONAL) then
         call set_error(status, message, SPH_ERR_INPUT, &
-                       'physics = special-relativistic needs formulation = variational')
+                       'relativistic physics needs formulation = variational')
       else if (opt%gradient /= GRADIENT_KERNEL) then
         call set_error(status, message, SPH_ERR_INPUT, &
-                       'physics = special-relativistic does not support matrix gradients')
+                       'relativistic physics does not support matrix gradients')
       else if (opt%volume /= VOLUME_MASS) then
         call set_error(status, message, SPH_ERR_INPUT, &
-                       'physics = special-relativistic does not support pressure volumes')
+                       'relativistic physics does not support pressure volumes')
       else if (opt%reconstruction /= RECONSTRUCTION_NONE) then
         call set_error(status, message, SPH_ERR_INPUT, &
-                       'physics = special-relativistic does not support reconstruction')
+                       'relativistic physics does not support reconstruction')
       else if (any(opt%gravity /= 0.0_dp) .or. opt%self_gravity /= SELF_GRAVITY_NONE .or. &
                opt%external_potential /= POTENTIAL_NONE) then
         call set_error(status, message, SPH_ERR_INPUT, &
-                       'physics = special-relativistic does not support gravity')
+                       'relativistic physics does not support Newtonian gravity (a '// &
+                       'general-relativistic run has its metric)')
       else if (opt%av_switch == AV_SWITCH_ENTROPY .or. opt%av_switch == AV_SWITCH_ENTROPY_NOISE &
                .or. opt%av_switch == AV_SWITCH_ROSSWOG2020) then
-        call set_error(status, message, SPH_ERR_INPUT, 'physics = special-relativistic '// &
+        call set_error(status, message, SPH_ERR_INPUT, 'relativistic physics '// &
                        'does not support the viscosity switches entropy, entropy-noise and '// &
                        'rosswog2020')
       end if

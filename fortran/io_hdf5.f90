@@ -57,6 +57,9 @@ module sph_io_hdf5
     real(dp) :: initial_energy = 0.0_dp      !< InitialEnergy (reference of the log)
     real(dp) :: dt_gravity = huge(1.0_dp)    !< TimeStepGravity (optional; none: no limit)
     real(dp) :: potential_energy = 0.0_dp    !< PotentialEnergy of the last evaluation (optional)
+    !> AbsorbedTotals (optional): what the GR accretion radius removed so far,
+    !> (baryon number, sum nu epsilon, sum nu S (3), sum nu x cross S (3)).
+    real(dp) :: absorbed(8) = 0.0_dp
     !> RunSignature: the options that shape the evolution, as 'key=value;...'
     !> (optional; compared on a restart).
     character(len=:), allocatable :: signature
@@ -463,7 +466,7 @@ contains
     integer(hid_t) :: group
     logical :: exists, found
     integer :: err, nvalues, k
-    real(dp) :: value(1)
+    real(dp) :: value(1), totals(8)
     integer(i8) :: counter(1)
     real(dp), allocatable :: vectors(:, :)
 
@@ -521,6 +524,11 @@ contains
       if (found) r%dt_gravity = value(1)
       call get_attribute_real(group, 'PotentialEnergy', value, nvalues, found, status, message)
       if (found) r%potential_energy = value(1)
+      call get_attribute_real(group, 'AbsorbedTotals', totals, nvalues, found, status, message)
+      if (found .and. nvalues == size(r%absorbed)) r%absorbed = totals
+      if (found .and. nvalues /= size(r%absorbed) .and. status == SPH_OK) &
+        call set_error(status, message, SPH_ERR_INPUT, trim(path)// &
+                       ': RestartData/AbsorbedTotals needs 8 values')
     end associate
     call h5gclose_f(group, err)
     snap%has_restart_data = status == SPH_OK
@@ -1130,6 +1138,8 @@ contains
       call put_real_attribute(group, 'TimeStepGravity', snap%restart%dt_gravity, status, message)
       call put_real_attribute(group, 'PotentialEnergy', snap%restart%potential_energy, status, &
                               message)
+      if (any(snap%restart%absorbed /= 0.0_dp)) &
+        call put_reals_attribute(group, 'AbsorbedTotals', snap%restart%absorbed, status, message)
       if (group >= 0) call h5gclose_f(group, err)
     end if
 

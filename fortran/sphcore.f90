@@ -38,9 +38,11 @@ module sphcore_setup
                         BOUNDARY_OPEN, BOUNDARY_PERIODIC, BOUNDARY_MIRROR, &
                         GRADIENT_KERNEL, GRADIENT_MATRIX, VOLUME_MASS, VOLUME_PRESSURE, &
                         RECONSTRUCTION_NONE, RECONSTRUCTION_VAN_LEER, PHYSICS_NEWTONIAN, &
-                        PHYSICS_SPECIAL_RELATIVISTIC, SR_DISSIPATION_PRESSURE, SR_DISSIPATION_JUMP, &
+                        PHYSICS_SPECIAL_RELATIVISTIC, PHYSICS_GENERAL_RELATIVISTIC, &
+                        SR_DISSIPATION_PRESSURE, SR_DISSIPATION_JUMP, &
                         SELF_GRAVITY_NONE, SELF_GRAVITY_TREE, SOFTENING_KERNEL, SOFTENING_FIXED, &
                         POTENTIAL_NONE, POTENTIAL_POINT_MASS, POTENTIAL_PACZYNSKI_WIITA
+  use sph_metric, only: METRIC_MINKOWSKI, METRIC_SCHWARZSCHILD, METRIC_KERR
   use sph_io_hdf5, only: snapshot_params_t, param_add
   implicit none
   private
@@ -96,6 +98,11 @@ module sphcore_setup
     real(dp) :: potential_centre(3) = 0.0_dp
     real(dp) :: schwarzschild_radius = 0.0_dp
     real(dp) :: pairs_per_thread = 1.0e4_dp
+    character(len=NAME_LEN) :: metric = 'minkowski'
+    real(dp) :: black_hole_mass = 1.0_dp
+    real(dp) :: black_hole_spin = 0.0_dp
+    logical :: test_particles = .false.
+    real(dp) :: accretion_radius = 0.0_dp
     integer :: max_steps = 10000000
     integer :: log_every = 100                     !< steps between log lines (0: none)
     character(len=PATH_LEN) :: log_file = ''       !< CSV log of conserved quantities ('': none)
@@ -134,7 +141,9 @@ contains
     character(len=NAME_LEN) :: cond_signal, self_gravity, softening, external_potential
     real(dp) :: gravitational_constant, opening_angle, softening_length, free_fall_factor
     real(dp) :: orbit_factor, potential_mass, potential_centre(3), schwarzschild_radius
-    real(dp) :: pairs_per_thread
+    real(dp) :: pairs_per_thread, black_hole_mass, black_hole_spin, accretion_radius
+    character(len=NAME_LEN) :: metric
+    logical :: test_particles
     character(len=PATH_LEN) :: log_file, snapshot_prefix
     real(dp) :: snapshot_interval
     logical :: restart
@@ -146,7 +155,8 @@ contains
       reorder_every, &
       sr_dissipation, cond_signal, self_gravity, gravitational_constant, opening_angle, &
       softening, softening_length, free_fall_factor, orbit_factor, external_potential, &
-      potential_mass, potential_centre, schwarzschild_radius, pairs_per_thread
+      potential_mass, potential_centre, schwarzschild_radius, pairs_per_thread, metric, &
+      black_hole_mass, black_hole_spin, test_particles, accretion_radius
     character(len=512) :: iomsg
     integer :: unit, ios
 
@@ -196,6 +206,11 @@ contains
     potential_centre = p%potential_centre
     schwarzschild_radius = p%schwarzschild_radius
     pairs_per_thread = p%pairs_per_thread
+    metric = p%metric
+    black_hole_mass = p%black_hole_mass
+    black_hole_spin = p%black_hole_spin
+    test_particles = p%test_particles
+    accretion_radius = p%accretion_radius
     max_steps = p%max_steps
     log_every = p%log_every
     log_file = p%log_file
@@ -266,6 +281,11 @@ contains
     p%potential_centre = potential_centre
     p%schwarzschild_radius = schwarzschild_radius
     p%pairs_per_thread = pairs_per_thread
+    p%metric = adjustl(metric)
+    p%black_hole_mass = black_hole_mass
+    p%black_hole_spin = black_hole_spin
+    p%test_particles = test_particles
+    p%accretion_radius = accretion_radius
     p%max_steps = max_steps
     p%log_every = log_every
     p%log_file = adjustl(log_file)
@@ -374,7 +394,7 @@ contains
 
     logical function is_key(name)
       character(len=*), intent(in) :: name
-      character(len=24), parameter :: keys(52) = [character(len=24) :: &
+      character(len=24), parameter :: keys(57) = [character(len=24) :: &
         'ic_file', 'output_file', 't_end', 'ndim', 'kernel', 'eta', 'h_tolerance', &
         'h_max_iterations', 'gamma', 'formulation', 'alpha', 'alpha_min', 'alpha_max', &
         'beta', 'av_switch', 'av_decay', 'alpha_u', 'cond_switch', 'courant', &
@@ -384,7 +404,8 @@ contains
         'restart', 'physics', 'sr_dissipation', 'cond_signal', 'reorder_every', &
         'self_gravity', 'gravitational_constant', 'opening_angle', 'softening', &
         'softening_length', 'free_fall_factor', 'orbit_factor', 'external_potential', &
-        'potential_mass', 'potential_centre', 'schwarzschild_radius', 'pairs_per_thread']
+        'potential_mass', 'potential_centre', 'schwarzschild_radius', 'pairs_per_thread', &
+        'metric', 'black_hole_mass', 'black_hole_spin', 'test_particles', 'accretion_radius']
       is_key = len_trim(name) > 0 .and. any(keys == name)
     end function is_key
 
@@ -446,6 +467,18 @@ contains
     o%potential_centre = p%potential_centre
     o%schwarzschild_radius = p%schwarzschild_radius
     o%pairs_per_thread = p%pairs_per_thread
+    o%black_hole_mass = p%black_hole_mass
+    o%black_hole_spin = p%black_hole_spin
+    o%test_particles = p%test_particles
+    call choose('metric', p%metric, [character(len=24) :: 'minkowski', 'schwarzschild', 'kerr'], &
+                [METRIC_MINKOWSKI, METRIC_SCHWARZSCHILD, METRIC_KERR], o%metric)
+    if (status == SPH_OK .and. .not. (ieee_is_finite(p%accretion_radius) .and. &
+                                      p%accretion_radius >= 0.0_dp)) &
+      call set_error(status, message, SPH_ERR_INPUT, 'accretion_radius must be >= 0')
+    if (status == SPH_OK .and. p%accretion_radius > 0.0_dp .and. &
+        p%physics /= 'general-relativistic') &
+      call set_error(status, message, SPH_ERR_INPUT, 'accretion_radius needs physics = '// &
+                     "'general-relativistic' (Newtonian runs accrete onto sinks)")
     call choose('self_gravity', p%self_gravity, [character(len=24) :: 'none', 'tree'], &
                 [SELF_GRAVITY_NONE, SELF_GRAVITY_TREE], o%self_gravity)
     call choose('softening', p%softening, [character(len=24) :: 'kernel', 'fixed'], &
@@ -457,8 +490,10 @@ contains
 
     ! Each name key maps its value to the core's id; the names are those of
     ! sphbench.core (an unknown one is an input error listing them).
-    call choose('physics', p%physics, [character(len=24) :: 'newtonian', 'special-relativistic'], &
-                [PHYSICS_NEWTONIAN, PHYSICS_SPECIAL_RELATIVISTIC], o%physics)
+    call choose('physics', p%physics, [character(len=24) :: 'newtonian', 'special-relativistic', &
+                                       'general-relativistic'], &
+                [PHYSICS_NEWTONIAN, PHYSICS_SPECIAL_RELATIVISTIC, PHYSICS_GENERAL_RELATIVISTIC], &
+                o%physics)
     call choose('sr_dissipation', p%sr_dissipation, [character(len=24) :: 'pressure', 'jump'], &
                 [SR_DISSIPATION_PRESSURE, SR_DISSIPATION_JUMP], o%sr_dissipation)
     call choose('cond_signal', p%cond_signal, [character(len=24) :: 'price2008', 'linear', &
@@ -569,6 +604,11 @@ contains
     call param_add(list, 'potential_centre', p%potential_centre)
     call param_add(list, 'schwarzschild_radius', p%schwarzschild_radius)
     call param_add(list, 'pairs_per_thread', p%pairs_per_thread)
+    call param_add(list, 'metric', p%metric)
+    call param_add(list, 'black_hole_mass', p%black_hole_mass)
+    call param_add(list, 'black_hole_spin', p%black_hole_spin)
+    call param_add(list, 'test_particles', merge(1, 0, p%test_particles))
+    call param_add(list, 'accretion_radius', p%accretion_radius)
     call param_add(list, 'max_steps', p%max_steps)
     call param_add(list, 'log_every', p%log_every)
     call param_add(list, 'log_file', p%log_file)
@@ -607,7 +647,10 @@ contains
       ';orbit_factor='//real_text(p%orbit_factor)//';external_potential='// &
       trim(p%external_potential)//';potential_mass='//real_text(p%potential_mass)// &
       ';potential_centre='//reals_text(p%potential_centre)//';schwarzschild_radius='// &
-      real_text(p%schwarzschild_radius)
+      real_text(p%schwarzschild_radius)//';metric='//trim(p%metric)//';black_hole_mass='// &
+      real_text(p%black_hole_mass)//';black_hole_spin='//real_text(p%black_hole_spin)// &
+      ';test_particles='//merge('T', 'F', p%test_particles)//';accretion_radius='// &
+      real_text(p%accretion_radius)
   contains
     function real_text(x) result(s)
       real(dp), intent(in) :: x
@@ -662,8 +705,10 @@ program sphcore
   use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
   use sph_kinds, only: dp, i8
   use sph_errors, only: SPH_OK, SPH_ERR_INPUT, SPH_ERR_STATE, SPH_ERR_GEOMETRY
-  use sph_config, only: sph_options_t, PHYSICS_SPECIAL_RELATIVISTIC
+  use sph_config, only: sph_options_t, PHYSICS_SPECIAL_RELATIVISTIC, PHYSICS_GENERAL_RELATIVISTIC
   use sph_step, only: step_info_t
+  use sph_sr_step, only: background_metric
+  use sph_metric, only: spheroidal_radius
   use sph_driver, only: driver_configure, driver_derivatives, driver_step, &
                         driver_sr_derivatives, driver_sr_step, driver_accrete
   use sph_io_hdf5, only: snapshot_t, snapshot_params_t, restart_data_t, read_snapshot, &
@@ -694,6 +739,8 @@ program sphcore
   integer :: status, nargs, arg_length, steps, nthreads, n, nd, limiter, log_unit
   integer :: last_snapshot_step, ns
   integer(i8) :: accreted_total
+  !> GR accretion radius: totals of the particles removed (see restart_data_t%absorbed).
+  real(dp) :: absorbed(8)
   integer(i8) :: next_output, next_snapshot, limit_count(LIMIT_COURANT:LIMIT_GRAVITY)
   integer(int64) :: clock_start, clock_end, clock_rate
   real(dp) :: time, t_end, target, t_output, dt, dt_next, energy0, energy, wall
@@ -739,19 +786,21 @@ program sphcore
              ' holds no restart data (RestartData and the derivative fields of a sphcore '// &
              'snapshot)')
   end if
-  relativistic = opt%physics == PHYSICS_SPECIAL_RELATIVISTIC
+  relativistic = opt%physics == PHYSICS_SPECIAL_RELATIVISTIC .or. &
+                 opt%physics == PHYSICS_GENERAL_RELATIVISTIC
   ! S and epsilon are evolved, not functions of the other fields (the
   ! primitives are recovered from them only to round-off): a relativistic
   ! restart needs them, and a Newtonian run cannot continue a relativistic one.
   if (par%restart .and. relativistic .and. .not. snap%relativistic) then
-    call die(EXIT_USAGE, trim(param_file)//": physics = 'special-relativistic' and restart "// &
+    call die(EXIT_USAGE, trim(param_file)//": physics = '"//trim(par%physics)//"' and restart "// &
              '= .true. but '//trim(par%ic_file)//' holds no PartType0/CanonicalMomentum and '// &
-             'PartType0/CanonicalEnergy (not a special-relativistic sphcore snapshot)')
+             'PartType0/CanonicalEnergy (not a relativistic sphcore snapshot)')
   end if
   if (par%restart .and. .not. relativistic .and. snap%relativistic) then
     call die(EXIT_USAGE, trim(param_file)//": physics = 'newtonian' but "// &
-             trim(par%ic_file)//' is a special-relativistic snapshot (it holds '// &
-             "CanonicalMomentum and CanonicalEnergy): set physics = 'special-relativistic'")
+             trim(par%ic_file)//' is a relativistic snapshot (it holds '// &
+             "CanonicalMomentum and CanonicalEnergy): set physics = 'special-relativistic' "// &
+             "or 'general-relativistic'")
   end if
   ! Output paths are checked now rather than after a long run.
   call require_directory('output_file', par%output_file)
@@ -806,8 +855,10 @@ program sphcore
   snap%relativistic = relativistic
   ns = snap%ns
   accreted_total = 0
+  absorbed = 0.0_dp
+  if (par%restart) absorbed = snap%restart%absorbed
   if (relativistic .and. ns > 0) call die(EXIT_USAGE, trim(par%ic_file)//' holds sinks '// &
-                                          '(PartType5), which special-relativistic runs do not support')
+                                          '(PartType5), which relativistic runs do not support')
 
   nthreads = 1
   !$ nthreads = omp_get_max_threads()
@@ -940,6 +991,7 @@ program sphcore
       steps = steps + 1
       if (time > target - 1.0e-12_dp*py_max(target, 1.0_dp)) time = target
       if (ns > 0 .and. n > 0) call accrete_particles()
+      if (par%accretion_radius > 0.0_dp) call absorb_particles()
       dt_next = py_min(py_min(info%dt_courant, info%dt_force), info%dt_gravity)
 
       limit_count(limiter) = limit_count(limiter) + 1
@@ -1026,7 +1078,8 @@ contains
       '  sr_dissipation cond_signal reorder_every self_gravity gravitational_constant', &
       '  opening_angle softening softening_length free_fall_factor orbit_factor', &
       '  external_potential potential_mass potential_centre schwarzschild_radius', &
-      '  pairs_per_thread', &
+      '  pairs_per_thread metric black_hole_mass black_hole_spin test_particles', &
+      '  accretion_radius', &
       'Sinks (point masses) come from PartType5 of ic_file.', &
       'Defaults are those of sphbench.core.Options. restart = .true. continues the run', &
       'saved in ic_file (any sphcore snapshot) bit for bit. Exit status: 0 on success,', &
@@ -1056,7 +1109,7 @@ contains
                                   next_snapshot=next_snapshot, initial_energy=energy0, &
                                   dt_gravity=info%dt_gravity, &
                                   potential_energy=info%potential_energy, &
-                                  signature=run_signature(par))
+                                  absorbed=absorbed, signature=run_signature(par))
     call output_parameters(par, steps, params)
     call write_snapshot(path, snap, params, status, message)
     if (status /= SPH_OK) call die(EXIT_RUN_FAILED, message)
@@ -1078,6 +1131,47 @@ contains
     if (count == 0) return
     accreted_total = accreted_total + count
     keep = pack([(a, a=1, n)], joined == 0)
+    call keep_particles(keep)
+  end subroutine accrete_particles
+
+  !> The GR accretion boundary after a step (as Simulation._absorb does):
+  !> particles whose spheroidal radius is below accretion_radius leave every
+  !> per-particle array, their totals added to `absorbed`.
+  subroutine absorb_particles()
+    integer, allocatable :: keep(:)
+    logical, allocatable :: inside(:)
+    real(dp) :: x3(3), s3(3)
+    integer :: a
+    allocate (inside(n))
+    do a = 1, n
+      x3 = 0.0_dp
+      x3(1:nd) = snap%x(:, a)
+      inside(a) = spheroidal_radius(background_metric(opt), x3) < par%accretion_radius
+    end do
+    if (.not. any(inside)) return
+    if (all(inside)) call die(EXIT_RUN_FAILED, 'every particle fell inside the accretion '// &
+                              'radius by t = '//real_text(time))
+    do a = 1, n
+      if (.not. inside(a)) cycle
+      x3 = 0.0_dp
+      x3(1:nd) = snap%x(:, a)
+      s3 = 0.0_dp
+      s3(1:nd) = snap%momentum(:, a)
+      absorbed(1) = absorbed(1) + snap%mass(a)
+      absorbed(2) = absorbed(2) + snap%mass(a)*snap%energy(a)
+      absorbed(3:5) = absorbed(3:5) + snap%mass(a)*s3
+      absorbed(6:8) = absorbed(6:8) + snap%mass(a)*[x3(2)*s3(3) - x3(3)*s3(2), &
+                                                    x3(3)*s3(1) - x3(1)*s3(3), &
+                                                    x3(1)*s3(2) - x3(2)*s3(1)]
+      accreted_total = accreted_total + 1
+    end do
+    keep = pack([(a, a=1, n)], .not. inside)
+    call keep_particles(keep)
+  end subroutine absorb_particles
+
+  !> Only the particles `keep` (in that order) stay in every per-particle array.
+  subroutine keep_particles(keep)
+    integer, intent(in) :: keep(:)
     snap%x = snap%x(:, keep)
     snap%v = snap%v(:, keep)
     snap%acc = snap%acc(:, keep)
@@ -1095,9 +1189,13 @@ contains
     snap%potential = snap%potential(keep)
     snap%frozen = snap%frozen(keep)
     snap%ids = snap%ids(keep)
+    if (relativistic) then
+      snap%momentum = snap%momentum(:, keep)
+      snap%energy = snap%energy(keep)
+    end if
     n = size(keep)
     snap%n = n
-  end subroutine accrete_particles
+  end subroutine keep_particles
 
   !> Every per-particle array of the state (and the ParticleIDs) in Morton
   !> order of the positions; the core's results do not depend on the order.
@@ -1229,6 +1327,10 @@ contains
     end do
     if (.not. relativistic) kinetic = 0.5_dp*sum(snap%mass*sum(snap%v**2, dim=1))
     thermal = sum(snap%mass*snap%u)
+    ! What the GR accretion radius removed still counts (Simulation.conserved).
+    mass = mass + absorbed(1)
+    momentum = momentum + absorbed(3:5)
+    angular = angular + absorbed(6:8)
     do a = 1, ns
       x = 0.0_dp
       v = 0.0_dp
@@ -1247,7 +1349,7 @@ contains
   !> by the scheme).
   real(dp) function total_energy() result(e)
     if (relativistic) then
-      e = sum(snap%mass*snap%energy)
+      e = sum(snap%mass*snap%energy) + absorbed(2)
     else
       e = sum(snap%mass*(0.5_dp*sum(snap%v**2, dim=1) + snap%u)) + info%potential_energy
       if (ns > 0) e = e + 0.5_dp*sum(snap%sink_mass*sum(snap%sink_v**2, dim=1))

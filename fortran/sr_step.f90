@@ -10,12 +10,29 @@
 !> dS/dt and `dudt` deps/dt.  S and epsilon are separate arrays of the
 !> caller.  Frozen particles keep v, u and N and move with v.
 !>
+!> General relativity on a fixed metric (physics = general-relativistic,
+!> seed lecture eqs. 226-231; Liptai & Price 2019, MNRAS 485, 819, eqs. 30-33)
+!> is this step with three changes: S_i, epsilon and the primitives are
+!> converted with the metric at each particle's position (sph_gr_primitives),
+!> the half-step velocity of the drift is recovered at the predicted
+!> half-step position (the recovery depends on x), and dS_i/dt gains the
+!> metric's source term (add_metric_source; the metrics are static, so
+!> epsilon has none).  The pair terms are the SR ones with sqrt(-g) P in
+!> place of P, and sqrt(-g) = 1 for every metric of sph_metric, so they are
+!> the SR terms unchanged, N being N* = sqrt(-g) Theta n.  The dissipation is
+!> the SR one in the coordinate velocities, which is it exactly in flat space.
+!> With test_particles the particles are dust on geodesics: no density or
+!> pair pass, S_i changes by the source term alone and epsilon = -U_0 is
+!> recomputed from S_i and x after every step (its drift is the integrator's
+!> energy error).
+!>
 !> Work arrays live in a module workspace allocated once and reused.
 module sph_sr_step
   use sph_kinds, only: dp
   use sph_errors, only: SPH_OK, SPH_ERR_STATE, SPH_ERR_INPUT, &
                         SPH_ERR_MEMORY, SPH_ERR_CONVERGENCE, set_error
-  use sph_config, only: sph_options_t, BOUNDARY_MIRROR, PHYSICS_SPECIAL_RELATIVISTIC
+  use sph_config, only: sph_options_t, BOUNDARY_MIRROR, PHYSICS_SPECIAL_RELATIVISTIC, &
+                        PHYSICS_GENERAL_RELATIVISTIC
   use sph_kernels, only: kernel_support
   use sph_neighbours, only: cell_grid_t, build_grid, check_search_radius, wrap_periodic
   use sph_density, only: compute_density
@@ -24,14 +41,21 @@ module sph_sr_step
   use sph_sr_hydro, only: compute_sr_forces
   use sph_sr_primitives, only: sr_conserved, sr_recover, sr_sound_speed, RECOVER_OK, &
                                RECOVER_NOT_FINITE, RECOVER_DENSITY, RECOVER_UNPHYSICAL
+  use sph_metric, only: metric_t, METRIC_MINKOWSKI, metric_at, metric_derivatives, &
+                        spheroidal_radius
+  use sph_gr_primitives, only: gr_conserved, gr_recover, geodesic_velocity, &
+                               generalised_lorentz, RECOVER_SPACELIKE
   implicit none
   private
 
-  public :: sr_initialise, sr_advance, sr_recover_all
+  public :: sr_initialise, sr_advance, sr_recover_all, background_metric
 
   type :: sr_workspace_t
     type(cell_grid_t) :: grid
     real(dp), allocatable :: s_half(:, :), v_half(:, :)
+    ! GR, within a step: the hydrodynamic part of dS/dt (split_rates) and the
+    ! metric's source at (x_n+1, S_n+1/2) (metric_kick_drift).
+    real(dp), allocatable :: hydro_acc(:, :), metric_end(:, :)
     real(dp), allocatable :: eps_half(:), u_half(:), p_half(:), n_half(:)
     real(dp), allocatable :: lorentz(:), enthalpy(:), signal_speed(:), shear2(:)
     real(dp), allocatable :: kappa(:), matrix(:, :), velocity_gradient(:, :)
@@ -41,6 +65,9 @@ module sph_sr_step
   end type sr_workspace_t
 
   type(sr_workspace_t), save :: work
+
+  !> The implicit kick or drift of the GR step did not converge.
+  integer, parameter :: RECOVER_NO_CONVERGENCE_KICK = 101
 
 contains
 
@@ -53,20 +80,29 @@ contains
     type(step_info_t), intent(out) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
-    integer :: a, nd
-    character(len=96) :: text
+    integer :: a, nd, failure
+    character(len=120) :: text
+    logical :: general
 
     info = step_info_t()
-    if (opt%physics /= PHYSICS_SPECIAL_RELATIVISTIC) then
+    if (opt%physics /= PHYSICS_SPECIAL_RELATIVISTIC .and. &
+        opt%physics /= PHYSICS_GENERAL_RELATIVISTIC) then
       call set_error(status, message, SPH_ERR_INPUT, &
-                     'the relativistic entry points need physics = special-relativistic')
+                     'the relativistic entry points need relativistic physics')
       return
     end if
+    general = opt%physics == PHYSICS_GENERAL_RELATIVISTIC
     call check_state(opt, s, status, message)
     if (status /= SPH_OK) return
     nd = opt%ndim
     do a = 1, s%n
-      if (.not. norm2(s%v(1:nd, a)) < 1.0_dp) then
+      if (general) then
+        if (opt%test_particles .and. s%u(a) /= 0.0_dp) then
+          write (text, '(a,i0,a)') 'particle ', a, ': test particles are dust and need u = 0'
+          call set_error(status, message, SPH_ERR_STATE, trim(text))
+          return
+        end if
+      else if (.not. norm2(s%v(1:nd, a)) < 1.0_dp) then
         write (text, '(a,i0,a)') 'particle ', a, ': |v| must be below the speed of light (1)'
         call set_error(status, message, SPH_ERR_STATE, trim(text))
         return
@@ -74,11 +110,24 @@ contains
     end do
     call ensure_workspace(s%n, nd, status, message)
     if (status /= SPH_OK) return
-    call density_pass(opt, s, s%v, info, status, message)
-    if (status /= SPH_OK) return
+    if (.not. opt%test_particles) then
+      call density_pass(opt, s, s%v, info, status, message)
+      if (status /= SPH_OK) return
+    end if
     do a = 1, s%n
-      call sr_conserved(nd, opt%gamma, s%v(:, a), s%u(a), s%rho(a), momentum(:, a), &
-                        energy(a), work%lorentz(a))
+      if (general) then
+        call metric_conserved(opt, nd, s%x(:, a), s%v(:, a), s%u(a), s%rho(a), &
+                              momentum(:, a), energy(a), work%lorentz(a), failure)
+        if (failure /= RECOVER_OK) then
+          write (text, '(a,i0,a)') 'particle ', a, ': its velocity is not timelike in the '// &
+            'metric (faster than light there)'
+          call set_error(status, message, SPH_ERR_STATE, trim(text))
+          return
+        end if
+      else
+        call sr_conserved(nd, opt%gamma, s%v(:, a), s%u(a), s%rho(a), momentum(:, a), &
+                          energy(a), work%lorentz(a))
+      end if
     end do
     call primitive_extras(opt, s)
     call force_pass(opt, s, status, message)
@@ -100,6 +149,7 @@ contains
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     integer :: a, nd, axis
+    logical :: general
 
     info = step_info_t()
     call check_time_step(opt, dt, status, message)
@@ -107,6 +157,7 @@ contains
     call ensure_workspace(s%n, opt%ndim, status, message)
     if (status /= SPH_OK) return
     nd = opt%ndim
+    general = opt%physics == PHYSICS_GENERAL_RELATIVISTIC
 
     do a = 1, s%n
       if (s%frozen(a) /= 0) then
@@ -122,12 +173,18 @@ contains
       work%u_half(a) = s%u(a)
       work%p_half(a) = s%pressure(a)
     end do
-    call recover_range(opt, s, work%s_half, work%eps_half, work%n_half, work%v_half, &
-                       work%u_half, work%p_half, status, message)
-    if (status /= SPH_OK) return
-    do a = 1, s%n
-      s%x(1:nd, a) = s%x(1:nd, a) + dt*work%v_half(1:nd, a)
-    end do
+    if (general) then
+      call split_rates(opt, s)
+      call metric_kick_drift(opt, s, momentum, dt, status, message)
+      if (status /= SPH_OK) return
+    else
+      call recover_range(opt, s, s%x, work%s_half, work%eps_half, work%n_half, work%v_half, &
+                         work%u_half, work%p_half, status, message)
+      if (status /= SPH_OK) return
+      do a = 1, s%n
+        s%x(1:nd, a) = s%x(1:nd, a) + dt*work%v_half(1:nd, a)
+      end do
+    end if
     ! A particle that crossed a mirror wall is reflected, its momentum too.
     do axis = 1, nd
       if (opt%boundary(axis) /= BOUNDARY_MIRROR) cycle
@@ -142,16 +199,24 @@ contains
           work%v_half(axis, a) = -work%v_half(axis, a)
           work%s_half(axis, a) = -work%s_half(axis, a)
           s%acc(axis, a) = -s%acc(axis, a)
+          if (general) work%hydro_acc(axis, a) = -work%hydro_acc(axis, a)
         end if
       end do
     end do
     call wrap_periodic(opt, s%n, s%x)
 
     ! Predicted S, epsilon at the end of the step (kept in `momentum` and
-    ! `energy` until the second kick; the half-step values are in work).
+    ! `energy` until the second kick; the half-step values are in work).  In
+    ! GR the kick is split: the hydrodynamic rate of the last evaluation and
+    ! the metric's at (x_n+1, S_n+1/2) (see metric_kick_drift).
     do a = 1, s%n
       if (s%frozen(a) /= 0) cycle
-      momentum(1:nd, a) = work%s_half(1:nd, a) + 0.5_dp*dt*s%acc(1:nd, a)
+      if (general) then
+        momentum(1:nd, a) = work%s_half(1:nd, a) &
+                            + 0.5_dp*dt*(work%hydro_acc(1:nd, a) + work%metric_end(1:nd, a))
+      else
+        momentum(1:nd, a) = work%s_half(1:nd, a) + 0.5_dp*dt*s%acc(1:nd, a)
+      end if
       energy(a) = work%eps_half(a) + 0.5_dp*dt*s%dudt(a)
       ! Starting guess of the h-N iteration (only its iteration count depends on it).
       s%h(a) = s%h(a)*exp(dt*s%divv(a)/nd)
@@ -159,9 +224,12 @@ contains
 
     ! d(div v)/dt of the Cullen & Dehnen switch is differenced across the step.
     work%divv_old(1:s%n) = s%divv(1:s%n)
-    call density_pass(opt, s, work%v_half, info, status, message)
-    if (status /= SPH_OK) return
-    call recover_range(opt, s, momentum, energy, s%rho, s%v, s%u, s%pressure, status, message)
+    if (.not. opt%test_particles) then
+      call density_pass(opt, s, work%v_half, info, status, message)
+      if (status /= SPH_OK) return
+    end if
+    call recover_range(opt, s, s%x, momentum, energy, s%rho, s%v, s%u, s%pressure, status, &
+                       message)
     if (status /= SPH_OK) return
     call primitive_extras(opt, s)
     call force_pass(opt, s, status, message)
@@ -169,14 +237,21 @@ contains
 
     do a = 1, s%n
       if (s%frozen(a) /= 0) cycle
-      momentum(1:nd, a) = work%s_half(1:nd, a) + 0.5_dp*dt*s%acc(1:nd, a)
+      if (general) then
+        momentum(1:nd, a) = work%s_half(1:nd, a) &
+                            + 0.5_dp*dt*(work%hydro_acc(1:nd, a) + work%metric_end(1:nd, a))
+      else
+        momentum(1:nd, a) = work%s_half(1:nd, a) + 0.5_dp*dt*s%acc(1:nd, a)
+      end if
       energy(a) = work%eps_half(a) + 0.5_dp*dt*s%dudt(a)
     end do
-    call recover_range(opt, s, momentum, energy, s%rho, s%v, s%u, s%pressure, status, message)
+    call recover_range(opt, s, s%x, momentum, energy, s%rho, s%v, s%u, s%pressure, status, &
+                       message)
     if (status /= SPH_OK) return
     call primitive_extras(opt, s)
-    call update_switches(opt, s, dt, work%divv_old, work%shear2, work%sign_ratio, &
-                         work%laplacian_u)
+    if (.not. opt%test_particles) &
+      call update_switches(opt, s, dt, work%divv_old, work%shear2, work%sign_ratio, &
+                           work%laplacian_u)
     call sr_timestep(opt, s, momentum, energy, info%dt_courant, info%dt_force)
   end subroutine sr_advance
 
@@ -206,22 +281,48 @@ contains
 
   !> Recover v, u, P of the moving particles (in parallel; gather-type:
   !> each particle writes only its own entries) and name the first failure.
-  subroutine recover_range(opt, s, momentum, energy, density, v, u, pressure, status, message)
+  !> In GR the metric is taken at `positions`; test particles get epsilon = -U_0.
+  subroutine recover_range(opt, s, positions, momentum, energy, density, v, u, pressure, &
+                           status, message)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(in) :: s
-    real(dp), intent(in) :: momentum(:, :), energy(:), density(:)
-    real(dp), intent(inout) :: v(:, :), u(:), pressure(:)
+    real(dp), intent(in) :: positions(:, :), momentum(:, :), density(:)
+    real(dp), intent(inout) :: energy(:), v(:, :), u(:), pressure(:)
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
-    integer :: a, used
+    type(metric_t) :: m
+    real(dp) :: g(0:3, 0:3), g_inverse(0:3, 0:3), sqrt_minus_g, x3(3), s3(3), v3(3)
+    integer :: a, used, nd
+    logical :: general
     status = SPH_OK
     message = ''
-    !$omp parallel do default(shared) private(used) schedule(static)
+    nd = opt%ndim
+    general = opt%physics == PHYSICS_GENERAL_RELATIVISTIC
+    m = background_metric(opt)
+    !$omp parallel do default(shared) private(used, g, g_inverse, sqrt_minus_g, x3, s3, v3) &
+    !$omp schedule(static)
     do a = 1, s%n
       work%failure(a) = RECOVER_OK
       if (s%frozen(a) /= 0) cycle
-      call sr_recover(opt%ndim, opt%gamma, momentum(:, a), energy(a), density(a), v(:, a), &
-                      u(a), pressure(a), work%lorentz(a), work%failure(a), used)
+      if (.not. general) then
+        call sr_recover(nd, opt%gamma, momentum(:, a), energy(a), density(a), v(:, a), &
+                        u(a), pressure(a), work%lorentz(a), work%failure(a), used)
+        cycle
+      end if
+      x3 = 0.0_dp
+      x3(1:nd) = positions(1:nd, a)
+      s3 = 0.0_dp
+      s3(1:nd) = momentum(1:nd, a)
+      v3 = 0.0_dp
+      v3(1:nd) = v(1:nd, a)
+      call metric_at(m, x3, g, g_inverse, sqrt_minus_g)
+      if (opt%test_particles) then
+        call geodesic_velocity(g_inverse, s3, v3, work%lorentz(a), energy(a), work%failure(a))
+      else
+        call gr_recover(g_inverse, sqrt_minus_g, opt%gamma, s3, energy(a), density(a), v3, &
+                        u(a), pressure(a), work%lorentz(a), work%failure(a), used)
+      end if
+      if (work%failure(a) == RECOVER_OK) v(1:nd, a) = v3(1:nd)
     end do
     !$omp end parallel do
     do a = 1, s%n
@@ -249,6 +350,10 @@ contains
     case (RECOVER_UNPHYSICAL)
       write (text, '(a,i0,a)') 'primitive recovery: particle ', a, &
         ' has epsilon^2 - S^2 < 1 (no state with u >= 0 and |v| < 1; time step too large?)'
+      call set_error(status, message, SPH_ERR_STATE, trim(text))
+    case (RECOVER_SPACELIKE)
+      write (text, '(a,i0,a)') 'primitive recovery: particle ', a, &
+        ' has a velocity that is not timelike in the metric'
       call set_error(status, message, SPH_ERR_STATE, trim(text))
     case default
       write (text, '(a,i0)') 'primitive recovery: the pressure root find did not '// &
@@ -279,13 +384,39 @@ contains
 
   !> gamma, w, P and c of every particle from v, u and N (for the frozen
   !> ones also P, which recovery does not touch).
+  !> In GR gamma is the generalised Lorentz factor Theta of the metric at x
+  !> and n = N* / (sqrt(-g) Theta); test particles are cold dust.
   subroutine primitive_extras(opt, s)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
-    real(dp) :: speed, rest_density
-    integer :: a
+    real(dp) :: speed, rest_density, g(0:3, 0:3), g_inverse(0:3, 0:3), sqrt_minus_g, x3(3), v3(3)
+    type(metric_t) :: m
+    integer :: a, nd
+    nd = opt%ndim
+    if (opt%physics == PHYSICS_GENERAL_RELATIVISTIC) then
+      m = background_metric(opt)
+      do a = 1, s%n
+        x3 = 0.0_dp
+        x3(1:nd) = s%x(1:nd, a)
+        v3 = 0.0_dp
+        v3(1:nd) = s%v(1:nd, a)
+        call metric_at(m, x3, g, g_inverse, sqrt_minus_g)
+        work%lorentz(a) = generalised_lorentz(g, v3)
+        if (opt%test_particles) then
+          s%pressure(a) = 0.0_dp
+          work%enthalpy(a) = 1.0_dp
+          s%sound_speed(a) = 0.0_dp
+          cycle
+        end if
+        rest_density = s%rho(a)/(sqrt_minus_g*work%lorentz(a))
+        s%pressure(a) = (opt%gamma - 1.0_dp)*rest_density*s%u(a)
+        work%enthalpy(a) = 1.0_dp + s%u(a) + (opt%gamma - 1.0_dp)*s%u(a)
+        s%sound_speed(a) = sr_sound_speed(opt%gamma, s%pressure(a), rest_density, s%u(a))
+      end do
+      return
+    end if
     do a = 1, s%n
-      speed = norm2(s%v(1:opt%ndim, a))
+      speed = norm2(s%v(1:nd, a))
       work%lorentz(a) = 1.0_dp/sqrt((1.0_dp - speed)*(1.0_dp + speed))
       rest_density = s%rho(a)/work%lorentz(a)
       s%pressure(a) = (opt%gamma - 1.0_dp)*rest_density*s%u(a)
@@ -301,17 +432,280 @@ contains
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     real(dp) :: support
-    support = kernel_support(opt%kernel)
-    call build_grid(work%grid, opt, s%n, s%x, 0.5_dp*support*minval(s%h(1:s%n)), &
-                    status, message, s%h, support)
-    if (status /= SPH_OK) return
-    call check_search_radius(work%grid, support*maxval(s%h(1:s%n)), status, message)
-    if (status /= SPH_OK) return
-    call compute_sr_forces(opt, work%grid, s%n, s%x, s%v, s%mass, s%u, s%h, s%rho, s%omega, &
-                           s%pressure, s%sound_speed, work%lorentz, work%enthalpy, s%alpha, &
-                           s%alpha_u, s%divv, s%frozen, s%acc, s%dudt, work%signal_speed, &
-                           work%laplacian_u, work%sign_ratio)
+    status = SPH_OK
+    message = ''
+    if (opt%test_particles) then
+      s%acc(:, 1:s%n) = 0.0_dp
+      s%dudt(1:s%n) = 0.0_dp
+      work%signal_speed(1:s%n) = 0.0_dp
+    else
+      support = kernel_support(opt%kernel)
+      call build_grid(work%grid, opt, s%n, s%x, 0.5_dp*support*minval(s%h(1:s%n)), &
+                      status, message, s%h, support)
+      if (status /= SPH_OK) return
+      call check_search_radius(work%grid, support*maxval(s%h(1:s%n)), status, message)
+      if (status /= SPH_OK) return
+      call compute_sr_forces(opt, work%grid, s%n, s%x, s%v, s%mass, s%u, s%h, s%rho, s%omega, &
+                             s%pressure, s%sound_speed, work%lorentz, work%enthalpy, s%alpha, &
+                             s%alpha_u, s%divv, s%frozen, s%acc, s%dudt, work%signal_speed, &
+                             work%laplacian_u, work%sign_ratio)
+    end if
+    if (opt%physics == PHYSICS_GENERAL_RELATIVISTIC) call add_metric_source(opt, s)
   end subroutine force_pass
+
+  !> The metric's source term of the momentum equation (seed lecture eq. 226;
+  !> Liptai & Price 2019, eq. 31):  dS_i/dt += sqrt(-g)/(2 N*) T^mu_nu d_i g_mu_nu
+  !> with T^mu_nu = n w U^mu U^nu + P g^mu_nu and U^mu = Theta v^mu, that is
+  !>   (w Theta / 2) v^mu v^nu d_i g_mu_nu + (sqrt(-g) P / (2 N*)) g^mu_nu d_i g_mu_nu
+  !> (N* = sqrt(-g) Theta n); for dust on a geodesic it is d U_i/dt.
+  subroutine add_metric_source(opt, s)
+    type(sph_options_t), intent(in) :: opt
+    type(particle_state_t), intent(inout) :: s
+    type(metric_t) :: m
+    real(dp) :: g(0:3, 0:3), g_inverse(0:3, 0:3), dg(0:3, 0:3, 3), sqrt_minus_g, x3(3)
+    real(dp) :: vmu(0:3), enthalpy
+    integer :: a, nd
+    m = background_metric(opt)
+    if (m%kind == METRIC_MINKOWSKI) return
+    nd = opt%ndim
+    !$omp parallel do default(shared) private(g, g_inverse, dg, sqrt_minus_g, x3, vmu, enthalpy) &
+    !$omp schedule(static)
+    do a = 1, s%n
+      if (s%frozen(a) /= 0) cycle
+      x3 = 0.0_dp
+      x3(1:nd) = s%x(1:nd, a)
+      vmu = 0.0_dp
+      vmu(0) = 1.0_dp
+      vmu(1:nd) = s%v(1:nd, a)
+      call metric_at(m, x3, g, g_inverse, sqrt_minus_g)
+      call metric_derivatives(m, x3, dg)
+      enthalpy = 1.0_dp + opt%gamma*s%u(a)
+      if (opt%test_particles) enthalpy = 1.0_dp
+      s%acc(1:nd, a) = s%acc(1:nd, a) &
+        + metric_force(g_inverse, sqrt_minus_g, dg, vmu(1:3), generalised_lorentz(g, vmu(1:3)), &
+                       enthalpy, s%pressure(a), s%rho(a), nd)
+    end do
+    !$omp end parallel do
+  end subroutine add_metric_source
+
+  !> work%hydro_acc = dS/dt - F_g(x_n, state_n): the hydrodynamic part of the
+  !> last evaluation's rate, from the caller's arrays alone (nothing is kept
+  !> in the workspace between steps; F_g is recomputed from the same inputs
+  !> as add_metric_source used, so for test particles the part is exactly 0).
+  subroutine split_rates(opt, s)
+    type(sph_options_t), intent(in) :: opt
+    type(particle_state_t), intent(in) :: s
+    type(metric_t) :: m
+    real(dp) :: g(0:3, 0:3), g_inverse(0:3, 0:3), dg(0:3, 0:3, 3), sqrt_minus_g, x3(3), v3(3)
+    real(dp) :: enthalpy
+    integer :: a, nd
+    m = background_metric(opt)
+    nd = opt%ndim
+    !$omp parallel do default(shared) private(g, g_inverse, dg, sqrt_minus_g, x3, v3, enthalpy) &
+    !$omp schedule(static)
+    do a = 1, s%n
+      work%hydro_acc(1:nd, a) = s%acc(1:nd, a)
+      if (s%frozen(a) /= 0 .or. m%kind == METRIC_MINKOWSKI) cycle
+      x3 = 0.0_dp
+      x3(1:nd) = s%x(1:nd, a)
+      v3 = 0.0_dp
+      v3(1:nd) = s%v(1:nd, a)
+      call metric_at(m, x3, g, g_inverse, sqrt_minus_g)
+      call metric_derivatives(m, x3, dg)
+      enthalpy = 1.0_dp + opt%gamma*s%u(a)
+      if (opt%test_particles) enthalpy = 1.0_dp
+      work%hydro_acc(1:nd, a) = s%acc(1:nd, a) &
+        - metric_force(g_inverse, sqrt_minus_g, dg, v3, generalised_lorentz(g, v3), enthalpy, &
+                       s%pressure(a), s%rho(a), nd)
+    end do
+    !$omp end parallel do
+  end subroutine split_rates
+
+  !> The source term of eq. 226 for a particle with coordinate velocity v,
+  !> Theta, enthalpy w, pressure P and density N* (see add_metric_source).
+  pure function metric_force(g_inverse, sqrt_minus_g, dg, v, theta, enthalpy, pressure, &
+                             density, nd) result(force)
+    real(dp), intent(in) :: g_inverse(0:3, 0:3), sqrt_minus_g, dg(0:3, 0:3, 3), v(3)
+    real(dp), intent(in) :: theta, enthalpy, pressure, density
+    integer, intent(in) :: nd
+    real(dp) :: force(nd), vmu(0:3)
+    integer :: i
+    vmu(0) = 1.0_dp
+    vmu(1:3) = v
+    do i = 1, nd
+      force(i) = 0.5_dp*enthalpy*theta*dot_product(vmu, matmul(dg(:, :, i), vmu))
+      if (pressure /= 0.0_dp) force(i) = force(i) &
+        + 0.5_dp*sqrt_minus_g*pressure/density*sum(g_inverse*dg(:, :, i))
+    end do
+  end function metric_force
+
+  !> The first kick and the drift of the GR step, as the generalised leapfrog
+  !> for a Hamiltonian H(x, S) that is not separable (Leimkuhler & Reich 2004,
+  !> sec. 4.1; the scheme of Liptai & Price 2019, sec. 2.6), with the
+  !> hydrodynamic rate F_h of the last evaluation held fixed:
+  !>   S_n+1/2 = S_n + dt/2 [F_h + F_g(x_n, S_n+1/2)]
+  !>   x_n+1   = x_n + dt/2 [v(x_n, S_n+1/2) + v(x_n+1, S_n+1/2)]
+  !> (each a fixed-point iteration per particle; F_g the metric's source and
+  !> v the recovered velocity), and the second kick (in sr_advance) adds
+  !> dt/2 [F_h,n+1 + F_g(x_n+1, S_n+1/2)], F_g kept here in work%metric_end.
+  !> For test particles (F_h = 0) this is the symplectic, time-symmetric
+  !> scheme, so energy and angular momentum errors stay bounded over many
+  !> orbits; in flat space v does not depend on x and it is the SR step.
+  !> On entry work%s_half holds S_n + dt/2 (F_h + F_g(x_n, S_n)) (sr_advance's
+  !> first guess), eps_half and n_half the half-step epsilon and N*.
+  subroutine metric_kick_drift(opt, s, momentum, dt, status, message)
+    type(sph_options_t), intent(in) :: opt
+    type(particle_state_t), intent(inout) :: s
+    real(dp), intent(in) :: momentum(:, :), dt
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    type(metric_t) :: m
+    integer :: a, nd, k, failure
+    integer, parameter :: max_iterations = 50
+    real(dp), parameter :: tolerance = 4.0_dp*epsilon(1.0_dp)
+    real(dp) :: x0(3), x1(3), s_half(3), s_new(3), v0(3), v1(3), x_new(3), force(3)
+    real(dp) :: u, pressure, theta, scale
+    character(len=120) :: text
+
+    status = SPH_OK
+    message = ''
+    m = background_metric(opt)
+    nd = opt%ndim
+    !$omp parallel do default(shared) schedule(static) &
+    !$omp private(x0, x1, s_half, s_new, v0, v1, x_new, force, u, pressure, theta, scale, k, &
+    !$omp         failure)
+    do a = 1, s%n
+      work%failure(a) = RECOVER_OK
+      if (s%frozen(a) /= 0) then
+        work%metric_end(1:nd, a) = 0.0_dp
+        cycle
+      end if
+      x0 = 0.0_dp
+      x0(1:nd) = s%x(1:nd, a)
+      s_half = 0.0_dp
+      s_half(1:nd) = work%s_half(1:nd, a)
+      u = work%u_half(a)
+      pressure = work%p_half(a)
+      ! The implicit half kick.
+      do k = 1, max_iterations
+        call local_state(opt, m, x0, s_half, work%eps_half(a), work%n_half(a), v0, u, &
+                         pressure, theta, force, failure)
+        if (failure /= RECOVER_OK) exit
+        s_new = 0.0_dp
+        s_new(1:nd) = momentum(1:nd, a) + 0.5_dp*dt*(work%hydro_acc(1:nd, a) + force(1:nd))
+        scale = tolerance*max(norm2(s_new), 1.0_dp)
+        if (norm2(s_new - s_half) <= scale) then
+          s_half = s_new
+          exit
+        end if
+        s_half = s_new
+        if (k == max_iterations) failure = RECOVER_NO_CONVERGENCE_KICK
+      end do
+      if (failure == RECOVER_OK) call local_state(opt, m, x0, s_half, work%eps_half(a), &
+                                                  work%n_half(a), v0, u, pressure, theta, &
+                                                  force, failure)
+      ! The implicit drift, from the explicit guess x_n + dt v(x_n, S_n+1/2).
+      x1 = x0 + dt*v0
+      do k = 1, max_iterations
+        if (failure /= RECOVER_OK) exit
+        call local_state(opt, m, x1, s_half, work%eps_half(a), work%n_half(a), v1, u, &
+                         pressure, theta, force, failure)
+        if (failure /= RECOVER_OK) exit
+        x_new = x0 + 0.5_dp*dt*(v0 + v1)
+        if (norm2(x_new - x1) <= tolerance*max(norm2(x_new), dt*norm2(v1), tiny(1.0_dp))) then
+          x1 = x_new
+          exit
+        end if
+        x1 = x_new
+        if (k == max_iterations) failure = RECOVER_NO_CONVERGENCE_KICK
+      end do
+      if (failure == RECOVER_OK) call local_state(opt, m, x1, s_half, work%eps_half(a), &
+                                                  work%n_half(a), v1, u, pressure, theta, &
+                                                  force, failure)
+      work%failure(a) = failure
+      if (failure /= RECOVER_OK) cycle
+      work%s_half(1:nd, a) = s_half(1:nd)
+      work%v_half(1:nd, a) = 0.5_dp*(v0(1:nd) + v1(1:nd))
+      work%u_half(a) = u
+      work%p_half(a) = pressure
+      work%metric_end(1:nd, a) = force(1:nd)
+      s%x(1:nd, a) = x1(1:nd)
+    end do
+    !$omp end parallel do
+    do a = 1, s%n
+      if (work%failure(a) == RECOVER_NO_CONVERGENCE_KICK) then
+        write (text, '(a,i0,a)') 'particle ', a, ': the implicit kick or drift of the GR '// &
+          'step did not converge (time step too large?)'
+        call set_error(status, message, SPH_ERR_CONVERGENCE, trim(text))
+        return
+      else if (work%failure(a) /= RECOVER_OK) then
+        call recovery_error(a, work%failure(a), status, message)
+        return
+      end if
+    end do
+  end subroutine metric_kick_drift
+
+  !> Velocity, u, P, Theta and the metric's source term F_g of a particle
+  !> with (S, epsilon, N*) at x (u and P carry the first guess in).
+  pure subroutine local_state(opt, m, x, momentum, energy, density, v, u, pressure, theta, &
+                              force, failure)
+    type(sph_options_t), intent(in) :: opt
+    type(metric_t), intent(in) :: m
+    real(dp), intent(in) :: x(3), momentum(3), energy, density
+    real(dp), intent(out) :: v(3), theta, force(3)
+    real(dp), intent(inout) :: u, pressure
+    integer, intent(out) :: failure
+    real(dp) :: g(0:3, 0:3), g_inverse(0:3, 0:3), dg(0:3, 0:3, 3), sqrt_minus_g, eps, enthalpy
+    integer :: used
+    call metric_at(m, x, g, g_inverse, sqrt_minus_g)
+    force = 0.0_dp
+    v = 0.0_dp
+    theta = 1.0_dp
+    if (opt%test_particles) then
+      call geodesic_velocity(g_inverse, momentum, v, theta, eps, failure)
+      enthalpy = 1.0_dp
+      u = 0.0_dp
+      pressure = 0.0_dp
+    else
+      call gr_recover(g_inverse, sqrt_minus_g, opt%gamma, momentum, energy, density, v, u, &
+                      pressure, theta, failure, used)
+      enthalpy = 1.0_dp + opt%gamma*u
+    end if
+    if (failure /= RECOVER_OK .or. m%kind == METRIC_MINKOWSKI) return
+    call metric_derivatives(m, x, dg)
+    force(1:opt%ndim) = metric_force(g_inverse, sqrt_minus_g, dg, v, theta, enthalpy, pressure, &
+                                     density, opt%ndim)
+  end subroutine local_state
+
+  !> The background of the options (Minkowski unless general-relativistic).
+  pure function background_metric(opt) result(m)
+    type(sph_options_t), intent(in) :: opt
+    type(metric_t) :: m
+    m = metric_t()
+    if (opt%physics /= PHYSICS_GENERAL_RELATIVISTIC) return
+    m%kind = opt%metric
+    m%mass = opt%black_hole_mass
+    m%spin = opt%black_hole_spin
+  end function background_metric
+
+  !> S_i, epsilon, Theta of a particle from v, u, N* with the metric at x.
+  subroutine metric_conserved(opt, nd, x, v, u, density, momentum, energy, theta, failure)
+    type(sph_options_t), intent(in) :: opt
+    integer, intent(in) :: nd
+    real(dp), intent(in) :: x(:), v(:), u, density
+    real(dp), intent(inout) :: momentum(:), energy, theta
+    integer, intent(out) :: failure
+    real(dp) :: g(0:3, 0:3), g_inverse(0:3, 0:3), sqrt_minus_g, x3(3), v3(3), s3(3)
+    x3 = 0.0_dp
+    x3(1:nd) = x(1:nd)
+    v3 = 0.0_dp
+    v3(1:nd) = v(1:nd)
+    call metric_at(background_metric(opt), x3, g, g_inverse, sqrt_minus_g)
+    ! Test particles: u = 0 and any positive N* give w = 1.
+    call gr_conserved(g, sqrt_minus_g, opt%gamma, v3, u, max(density, tiny(1.0_dp)), s3, &
+                      energy, theta, failure)
+    if (failure == RECOVER_OK) momentum(1:nd) = s3(1:nd)
+  end subroutine metric_conserved
 
   !> Courant condition dt = C h / v_sig with the relativistic signal speed
   !> of sph_sr_hydro.  In place of the Newtonian sqrt(h / |a|) (|v| < 1
@@ -325,20 +719,51 @@ contains
     type(particle_state_t), intent(in) :: s
     real(dp), intent(in) :: momentum(:, :), energy(:)
     real(dp), intent(out) :: dt_courant, dt_force
-    real(dp) :: s_norm, theta, a2, b1, c0, disc, q, root
+    real(dp) :: s_norm, theta, a2, b1, c0, disc, q, root, r
+    real(dp) :: g(0:3, 0:3), g_inverse(0:3, 0:3), sqrt_minus_g, x3(3), p(0:3), dp_dt(0:3)
+    type(metric_t) :: m
     integer :: a, nd
+    logical :: general
     nd = opt%ndim
+    general = opt%physics == PHYSICS_GENERAL_RELATIVISTIC
+    m = background_metric(opt)
     dt_courant = huge(1.0_dp)
     dt_force = huge(1.0_dp)
     do a = 1, s%n
       if (s%frozen(a) /= 0) cycle
       if (work%signal_speed(a) > 0.0_dp) &
         dt_courant = min(dt_courant, opt%courant*s%h(a)/work%signal_speed(a))
-      s_norm = norm2(momentum(1:nd, a))
-      theta = (energy(a) - s_norm)*(energy(a) + s_norm) - 1.0_dp
-      if (.not. theta > 0.0_dp) cycle
-      a2 = s%dudt(a)**2 - dot_product(s%acc(1:nd, a), s%acc(1:nd, a))
-      b1 = 2.0_dp*(energy(a)*s%dudt(a) - dot_product(momentum(1:nd, a), s%acc(1:nd, a)))
+      if (m%kind /= METRIC_MINKOWSKI) then
+        ! Resolve the orbit about the hole, as the point-mass criterion does.
+        x3 = 0.0_dp
+        x3(1:nd) = s%x(1:nd, a)
+        r = spheroidal_radius(m, x3)
+        dt_force = min(dt_force, opt%orbit_factor*sqrt(r**3/m%mass))
+      end if
+      if (opt%test_particles) cycle
+      if (general) then
+        ! theta = -g^mu_nu p_mu p_nu - 1 for the covector p = (-epsilon, S) at
+        ! P = 0 (w(0)^2 - 1, see sph_gr_primitives), quadratic along the kick.
+        x3 = 0.0_dp
+        x3(1:nd) = s%x(1:nd, a)
+        call metric_at(m, x3, g, g_inverse, sqrt_minus_g)
+        p = 0.0_dp
+        p(0) = -energy(a)
+        p(1:nd) = momentum(1:nd, a)
+        dp_dt = 0.0_dp
+        dp_dt(0) = -s%dudt(a)
+        dp_dt(1:nd) = s%acc(1:nd, a)
+        theta = -dot_product(p, matmul(g_inverse, p)) - 1.0_dp
+        if (.not. theta > 0.0_dp) cycle
+        a2 = -dot_product(dp_dt, matmul(g_inverse, dp_dt))
+        b1 = -2.0_dp*dot_product(p, matmul(g_inverse, dp_dt))
+      else
+        s_norm = norm2(momentum(1:nd, a))
+        theta = (energy(a) - s_norm)*(energy(a) + s_norm) - 1.0_dp
+        if (.not. theta > 0.0_dp) cycle
+        a2 = s%dudt(a)**2 - dot_product(s%acc(1:nd, a), s%acc(1:nd, a))
+        b1 = 2.0_dp*(energy(a)*s%dudt(a) - dot_product(momentum(1:nd, a), s%acc(1:nd, a)))
+      end if
       c0 = opt%force_factor*theta
       ! Smallest positive root D of a2 D^2 + b1 D + c0 = 0 (c0 > 0), if any.
       disc = b1*b1 - 4.0_dp*a2*c0
@@ -364,12 +789,13 @@ contains
     message = ''
     if (allocated(work%eps_half)) then
       if (size(work%eps_half) == n .and. size(work%s_half, 1) == ndim) return
-      deallocate (work%s_half, work%v_half, work%eps_half, work%u_half, work%p_half, &
+      deallocate (work%s_half, work%v_half, work%hydro_acc, work%metric_end, work%eps_half, work%u_half, work%p_half, &
                   work%n_half, work%lorentz, work%enthalpy, work%signal_speed, work%shear2, &
                   work%kappa, work%matrix, work%velocity_gradient, work%failure, &
                   work%divv_old, work%laplacian_u, work%sign_ratio)
     end if
-    allocate (work%s_half(ndim, n), work%v_half(ndim, n), work%eps_half(n), work%u_half(n), &
+    allocate (work%s_half(ndim, n), work%v_half(ndim, n), work%hydro_acc(ndim, n), &
+              work%metric_end(ndim, n), work%eps_half(n), work%u_half(n), &
               work%p_half(n), work%n_half(n), work%lorentz(n), work%enthalpy(n), &
               work%signal_speed(n), work%shear2(n), work%kappa(n), &
               work%matrix(ndim*ndim, n), work%velocity_gradient(ndim*ndim, n), &

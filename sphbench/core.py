@@ -49,7 +49,8 @@ BOUNDARIES = {"open": 0, "periodic": 1, "mirror": 2}
 GRADIENTS = {"kernel": 1, "matrix": 2}
 VOLUMES = {"mass": 1, "pressure": 2}
 RECONSTRUCTIONS = {"none": 0, "van-leer": 1}
-PHYSICS = {"newtonian": 1, "special-relativistic": 2}
+PHYSICS = {"newtonian": 1, "special-relativistic": 2, "general-relativistic": 3}
+METRICS = {"minkowski": 0, "schwarzschild": 1, "kerr": 2}
 SR_DISSIPATIONS = {"pressure": 1, "jump": 2}
 SELF_GRAVITY = {"none": 0, "tree": 1}
 SOFTENINGS = {"kernel": 1, "fixed": 2}
@@ -136,8 +137,9 @@ class Options:
     reconstruction: str = "none"
     """Velocities of the viscous terms: ``none`` or ``van-leer`` (limited, to the midpoint)."""
     physics: str = "newtonian"
-    """``newtonian`` (evolves v, u) or ``special-relativistic`` (evolves the canonical
-    momentum and energy per baryon, c = 1; see ``fortran/sr_step.f90``)."""
+    """``newtonian`` (evolves v, u), ``special-relativistic`` (evolves the canonical
+    momentum and energy per baryon, c = 1; see ``fortran/sr_step.f90``) or
+    ``general-relativistic`` (the same on the fixed ``metric``, G = c = 1)."""
     sr_dissipation: str = "pressure"
     """Relativistic dissipation (``fortran/sr_hydro.f90``): ``pressure`` (a viscous
     pressure on the jump of the projected canonical momentum S*, whose Newtonian
@@ -173,10 +175,29 @@ class Options:
     """Least work per thread of a step, in neighbour pairs (gas particles times the
     neighbours eta implies): a smaller step uses fewer threads, whose parallel regions
     would be too short to share (0: every thread always).  Changes no result."""
+    metric: str = "minkowski"
+    """General-relativistic runs: ``minkowski``, ``schwarzschild`` or ``kerr``, in
+    Cartesian Kerr-Schild coordinates with the hole at the origin
+    (``fortran/metric.f90``)."""
+    black_hole_mass: float = 1.0
+    black_hole_spin: float = 0.0
+    """a / M of the Kerr metric, in [-1, 1] (positive: rotating towards +phi)."""
+    test_particles: bool = False
+    """General-relativistic runs: the particles are dust on geodesics (no pressure,
+    no neighbours); S and x are evolved, epsilon = -U_0 follows from them."""
+    accretion_radius: float = 0.0
+    """General-relativistic runs: particles whose spheroidal radius falls below this
+    leave the run after a step, their totals kept in ``Simulation.absorbed``
+    (0: none)."""
 
     @property
     def relativistic(self) -> bool:
-        return self.physics == "special-relativistic"
+        """Special- or general-relativistic (the canonical variables S, epsilon)."""
+        return self.physics in ("special-relativistic", "general-relativistic")
+
+    @property
+    def general_relativistic(self) -> bool:
+        return self.physics == "general-relativistic"
 
     @property
     def support_radius(self) -> float:
@@ -240,8 +261,17 @@ class Options:
             np.asarray(self.potential_centre, dtype=np.float64),
             float(self.schwarzschild_radius),
             float(self.pairs_per_thread),
+            _choice("metric", self.metric, METRICS),
+            float(self.black_hole_mass),
+            float(self.black_hole_spin),
+            int(bool(self.test_particles)),
         )
         _raise_for_status(status, message)
+        if not (math.isfinite(self.accretion_radius) and self.accretion_radius >= 0.0):
+            raise SphInputError(1, f"accretion_radius must be >= 0, got {self.accretion_radius}")
+        if self.accretion_radius > 0.0 and not self.general_relativistic:
+            raise SphInputError(1, "accretion_radius needs physics = general-relativistic "
+                                   "(Newtonian runs accrete onto sinks)")
         global _active_simulation
         _active_simulation = None
 
@@ -501,7 +531,7 @@ class Simulation:
             raise SphInputError(1, f"sinks are {sinks.x.shape[1]}-D but options say "
                                    f"ndim={options.ndim}")
         if options.relativistic and sinks.n > 0:
-            raise SphInputError(1, "physics = special-relativistic does not support sinks")
+            raise SphInputError(1, f"physics = {options.physics} does not support sinks")
         self.particles = particles
         self.sinks = sinks
         self.options = options
@@ -509,6 +539,10 @@ class Simulation:
         #: Original indices of the gas particles accreted by sinks, with the
         #: sink (0-based) and the time.
         self.accretions: list[tuple[int, int, float]] = []
+        #: General-relativistic runs: totals of the particles removed at the
+        #: accretion radius (as in :meth:`conserved`) and their original indices.
+        self.absorbed: dict[str, float] = {}
+        self.absorbed_indices: list[int] = []
         self.time = 0.0
         self.steps = 0
         #: Index at the start of the run of each stored particle (changed
@@ -580,7 +614,27 @@ class Simulation:
         self.steps += 1
         if self.particles.n > 0 and self.sinks.n > 0 and np.any(self.sinks.radius > 0.0):
             self._accrete()
+        if self.options.accretion_radius > 0.0 and self.particles.n > 0:
+            self._absorb()
         return dt
+
+    def _absorb(self) -> None:
+        """Remove the particles inside the accretion radius (general relativity),
+        adding their totals to ``absorbed`` so that the run's totals still close."""
+        p, o = self.particles, self.options
+        inside = metric_values(p.x, o.metric, o.black_hole_mass,
+                               o.black_hole_spin)["radius"] < o.accretion_radius
+        if not inside.any():
+            return
+        if inside.all():
+            raise SphError(4, f"every particle fell inside the accretion radius by "
+                              f"t = {self.time:.6g}")
+        gone = _relativistic_totals(p.without(~inside))
+        for name, value in gone.items():
+            self.absorbed[name] = self.absorbed.get(name, 0.0) + value
+        self.absorbed_indices.extend(int(i) for i in self.original_index[inside])
+        self.particles = p.without(inside)
+        self.original_index = self.original_index[~inside]
 
     def _accrete(self) -> None:
         """Accretion onto the sinks right after a step (``fortran/point_masses.f90``):
@@ -679,10 +733,9 @@ class Simulation:
         momentum sum nu S and canonical energy sum nu epsilon."""
         p = self.particles
         if self.options.relativistic:
-            totals = {"mass": float(p.mass.sum()), "energy": float(np.sum(p.mass * p.energy))}
-            momentum = (p.mass[:, None] * p.momentum).sum(axis=0)
-            for axis, name in enumerate("xyz"[: p.ndim]):
-                totals[f"momentum_{name}"] = float(momentum[axis])
+            totals = _relativistic_totals(p)
+            for name, value in self.absorbed.items():
+                totals[name] += value
             return totals
         s = self.sinks
         m = np.concatenate([p.mass, s.mass])
@@ -710,6 +763,73 @@ class Simulation:
             totals["angular_momentum_x"] = float(lx)
             totals["angular_momentum_y"] = float(ly)
         return totals
+
+
+def _relativistic_totals(p: Particles) -> dict[str, float]:
+    """sum nu, sum nu epsilon, sum nu S and (3D) sum nu (x S_y - y S_x): the
+    conserved totals of SR, and of GR on a static (axisymmetric) metric, where
+    sum nu S is not conserved but its z angular momentum is."""
+    totals = {"mass": float(p.mass.sum()), "energy": float(np.sum(p.mass * p.energy))}
+    momentum = (p.mass[:, None] * p.momentum).sum(axis=0)
+    for axis, name in enumerate("xyz"[: p.ndim]):
+        totals[f"momentum_{name}"] = float(momentum[axis])
+    if p.ndim == 3:
+        totals["angular_momentum_z"] = float(np.sum(
+            p.mass * (p.x[:, 0] * p.momentum[:, 1] - p.x[:, 1] * p.momentum[:, 0])))
+    return totals
+
+
+def _points(x, name: str = "x") -> np.ndarray:
+    x = np.array(x, dtype=np.float64, ndmin=2)
+    if x.shape[1] != 3:
+        raise SphInputError(1, f"{name} must have shape (n, 3), got {x.shape}")
+    return x
+
+
+def metric_values(x, metric: str, mass: float = 1.0, spin: float = 0.0) -> dict[str, np.ndarray]:
+    """The background metric at points ``x`` (n, 3) (``fortran/metric.f90``):
+    ``g`` and ``g_inverse`` (n, 4, 4) with index 0 = t, ``sqrt_minus_g`` (n,),
+    ``dg`` (n, 3, 4, 4) = d g_mu_nu / d x^i, and the spheroidal ``radius`` (n,)."""
+    x = _points(x)
+    n = x.shape[0]
+    g, g_inverse, sqrt_minus_g, dg, radius, status, message = _api.gr_metric(
+        _choice("metric", metric, METRICS), float(mass), float(spin), np.asfortranarray(x.T))
+    _raise_for_status(status, message)
+    return {"g": np.moveaxis(g, 2, 0), "g_inverse": np.moveaxis(g_inverse, 2, 0),
+            "sqrt_minus_g": sqrt_minus_g, "dg": np.transpose(dg, (3, 2, 0, 1)),
+            "radius": radius} if n else {}
+
+
+def gr_conserved(x, v, u, density, gamma: float, metric: str, mass: float = 1.0,
+                 spin: float = 0.0):
+    """S_i (n, 3), epsilon and Theta from coordinate velocities v (n, 3), u and N*
+    at positions x (``fortran/gr_primitives.f90``)."""
+    x, v = _points(x), _points(v, "v")
+    n = x.shape[0]
+    momentum, energy, theta, status, message = _api.gr_conserved_values(
+        _choice("metric", metric, METRICS), float(mass), float(spin), float(gamma),
+        np.asfortranarray(x.T), np.asfortranarray(v.T), _scalar_array(u, n, "u"),
+        _scalar_array(density, n, "density"))
+    _raise_for_status(status, message, setup=False)
+    return np.ascontiguousarray(momentum.T), energy, theta
+
+
+def gr_primitives(x, momentum, energy, density, gamma: float, metric: str, mass: float = 1.0,
+                  spin: float = 0.0, pressure_guess=None):
+    """(v, u, P, Theta, iterations) from S_i, epsilon and N* at positions x."""
+    x, momentum = _points(x), _points(momentum, "momentum")
+    n = x.shape[0]
+    v = np.zeros((3, n), order="F")
+    u = np.zeros(n)
+    pressure = (np.zeros(n) if pressure_guess is None
+                else _scalar_array(pressure_guess, n, "pressure_guess"))
+    theta = np.ones(n)
+    iterations, status, message = _api.gr_primitives(
+        _choice("metric", metric, METRICS), float(mass), float(spin), float(gamma),
+        np.asfortranarray(x.T), np.asfortranarray(momentum.T), _scalar_array(energy, n, "energy"),
+        _scalar_array(density, n, "density"), v, u, pressure, theta)
+    _raise_for_status(status, message, setup=False)
+    return np.ascontiguousarray(v.T), u, pressure, theta, iterations
 
 
 def kernel_values(kernel: str, ndim: int, r, h: float):

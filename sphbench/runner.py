@@ -41,9 +41,10 @@ def conservation_errors(initial: dict, final: dict, gravitating: bool = False,
     the scale is the larger of |E0| and |W0| (the potential energy), and the
     mass (accretion moves it to sinks) and the angular momentum (relative to
     the largest |L0| component, or the momentum scale when that is zero) are
-    recorded too.  An external potential exerts a net force: then momentum
-    is not conserved and not recorded (angular momentum about its centre,
-    the origin in the catalogue, is)."""
+    recorded too.  An external potential or a curved metric exerts a net
+    force: then momentum is not conserved and not recorded (angular momentum
+    about its centre, the origin in the catalogue, is, and so is the mass,
+    which an accretion radius moves to ``Simulation.absorbed``)."""
     scale = abs(initial["energy"])
     if gravitating:
         scale = max(scale, abs(initial["potential_energy"]))
@@ -53,7 +54,7 @@ def conservation_errors(initial: dict, final: dict, gravitating: bool = False,
     for key in final:
         if key.startswith("momentum_") and not external:
             errors[key] = (final[key] - initial[key]) / momentum_scale
-    if gravitating:
+    if gravitating or external:
         errors["mass_relative"] = (final["mass"] - initial["mass"]) / initial["mass"]
         angular = [k for k in initial if k.startswith("angular_momentum_")]
         angular_scale = max([abs(initial[k]) for k in angular] + [momentum_scale])
@@ -67,6 +68,13 @@ def gravitating(options, sinks) -> bool:
     external potential or point masses)."""
     return (options.self_gravity != "none" or options.external_potential != "none"
             or (sinks is not None and sinks.n > 0))
+
+
+def external_field(options) -> bool:
+    """Whether a field that is not the particles' own acts on them (an external
+    potential, or a curved metric), so that linear momentum is not conserved."""
+    return (options.external_potential != "none"
+            or (options.general_relativistic and options.metric != "minkowski"))
 
 
 def gate_results(case: Case, dim: int, metrics: dict, conservation: dict) -> list[dict]:
@@ -170,7 +178,7 @@ def run_case(case: Case, dim: int, resolution: int | None = None, threads: int |
     # parameters; a run with overrides is measured but not gated.
     gated = resolution == case.default_resolution(dim) and not overrides
     conservation = conservation_errors(sim.initial, sim.conserved(), gravitating(options, sinks),
-                                        options.external_potential != "none")
+                                        external_field(options))
     gates = gate_results(case, dim, metrics, conservation) if gated else []
     n_gas = int(particles.gas.sum())
     result = {

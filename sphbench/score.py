@@ -63,6 +63,9 @@ class SnapshotState:
         self.time = time
         self.sinks = sinks
         self.steps = 0
+        #: What a GR accretion radius removed before the snapshot (not in the
+        #: particle data; conserved() of a snapshot counts what it holds).
+        self.absorbed: dict[str, float] = {}
 
 
 def _attribute(group, name: str, path):

@@ -121,7 +121,7 @@ def test_bad_settings_are_errors_naming_them(change, text):
 
 
 def test_relativistic_physics_refuses_gravity():
-    with pytest.raises(SphInputError, match="does not support gravity"):
+    with pytest.raises(SphInputError, match="does not support Newtonian gravity"):
         Options(ndim=3, physics="special-relativistic", self_gravity="tree").configure()
 
 

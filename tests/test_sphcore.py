@@ -21,6 +21,7 @@ from sphbench.cases import load_case
 from sphbench.codes import CodeError
 from sphbench.codes.sphcore import find_executable
 from sphbench.core import Options, Simulation, max_threads, set_threads
+from sphbench.ic_export import _namelist_value  # the writer `sphbench ic` uses
 from sphbench.problems import shock_tube
 from sphbench.snapshot import read_snapshot, write_snapshot
 
@@ -50,20 +51,6 @@ def one_thread():
     previous = max_threads()
     yield 1
     set_threads(previous)
-
-
-def _namelist_value(value) -> str:
-    if isinstance(value, str):
-        return "'" + value.replace("'", "''") + "'"
-    if isinstance(value, bool):
-        raise TypeError("no logical parameters")
-    if isinstance(value, (int, np.integer)):
-        return str(int(value))
-    if isinstance(value, (float, np.floating)):
-        return repr(float(value))  # shortest repr: reads back to the same double
-    if isinstance(value, (tuple, list)):
-        return ", ".join(_namelist_value(v) for v in value)
-    raise TypeError(f"cannot write {value!r} to a namelist")
 
 
 def write_namelist(path: Path, entries: dict) -> Path:

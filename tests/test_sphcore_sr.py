@@ -258,7 +258,7 @@ def test_restarts_across_physics_and_incomplete_sr_snapshots_are_refused(tmp_pat
                                       output_file="n.hdf5", t_end=0.02, restart=True,
                                       physics="newtonian"))
     assert result.returncode == 2
-    assert "is a special-relativistic snapshot" in result.stderr
+    assert "is a relativistic snapshot" in result.stderr
 
     # Without epsilon the snapshot cannot be read as a relativistic state.
     with h5py.File(snapshot, "r+") as f:
@@ -280,7 +280,7 @@ def test_restarts_across_physics_and_incomplete_sr_snapshots_are_refused(tmp_pat
 
 @pytest.mark.parametrize("entries, expected", [
     (dict(physics="relativistic"), "unknown physics 'relativistic'"),
-    (dict(gamma=2.5), "invalid options: physics = special-relativistic needs gamma <= 2"),
+    (dict(gamma=2.5), "invalid options: relativistic physics needs gamma <= 2"),
     (dict(gradient="matrix"), "does not support matrix gradients"),
 ])
 def test_bad_sr_options_are_named(tmp_path, entries, expected):

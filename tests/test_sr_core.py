@@ -142,7 +142,7 @@ def test_non_positive_baryon_number_and_density_are_input_errors():
     ({"gravity": (0.1, 0.0, 0.0)}, "gravity"),
     ({"formulation": "vanilla"}, "formulation = variational"),
     ({"gamma": 2.5}, "gamma <= 2"),
-    ({"physics": "general-relativistic"}, "unknown physics"),
+    ({"physics": "post-newtonian"}, "unknown physics"),
     ({"sr_dissipation": "chow-monaghan"}, "unknown sr_dissipation 'chow-monaghan'"),
     ({"cond_signal": "linear"}, "cond_signal = linear or velocity needs physics = newtonian"),
     ({"cond_signal": "velocity"}, "cond_signal = linear or velocity needs physics = newtonian"),
@@ -153,8 +153,7 @@ def test_incompatible_options_are_rejected(change, text):
 
 
 def test_jump_dissipation_needs_relativistic_physics():
-    with pytest.raises(SphInputError, match="sr_dissipation = jump needs physics = "
-                                            "special-relativistic"):
+    with pytest.raises(SphInputError, match="sr_dissipation = jump needs relativistic physics"):
         Options(sr_dissipation="jump").configure()
 
 

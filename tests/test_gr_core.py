@@ -1,0 +1,295 @@
+"""General-relativistic SPH on a fixed metric (physics = general-relativistic;
+fortran/gr_primitives.f90 and the GR branches of fortran/sr_step.f90):
+primitive recovery against the conversion it inverts and against the SR
+recovery in flat space, the SR core reproduced by the Minkowski metric, the
+symplectic step's conservation, bitwise identity for any thread count and
+memory order, the accretion boundary's bookkeeping, sphcore bit for bit
+with Python and across a restart, and bad input as a clear error."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sphbench.cases import load_case
+from sphbench.core import (Options, Particles, SphError, SphInputError, Simulation, gr_conserved,
+                           gr_primitives, sr_primitives)
+from sphbench.problems import geodesic, family
+from sphbench.runner import gate_results, run_case, setup_problem
+
+GAMMA = 5.0 / 3.0
+
+
+def _random_states(seed: int, n: int, metric: str, spin: float):
+    """Positions outside the horizon, velocities timelike there, u over 6 decades."""
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(n, 3))
+    x *= (rng.uniform(2.5, 30.0, n) / np.linalg.norm(x, axis=1))[:, None]
+    u = 10.0 ** rng.uniform(-4, 2, n)
+    density = 10.0 ** rng.uniform(-3, 3, n)
+    v = np.zeros((n, 3))
+    for k in range(n):
+        # Shrink a random direction until it is timelike in the metric.
+        trial = rng.normal(size=3) * rng.uniform(0.0, 0.9)
+        while True:
+            try:
+                gr_conserved([x[k]], [trial], u[k], density[k], GAMMA, metric, 1.0, spin)
+                break
+            except SphError:
+                trial *= 0.8
+        v[k] = trial
+    return x, v, u, density
+
+
+@pytest.mark.parametrize("metric,spin", [("schwarzschild", 0.0), ("kerr", 0.9), ("kerr", -0.99)])
+def test_recovery_inverts_the_conversion(metric, spin):
+    x, v, u, density = _random_states(3, 200, metric, spin)
+    momentum, energy, theta = gr_conserved(x, v, u, density, GAMMA, metric, 1.0, spin)
+    v_back, u_back, pressure, theta_back, iterations = gr_primitives(
+        x, momentum, energy, density, GAMMA, metric, 1.0, spin)
+    np.testing.assert_allclose(v_back, v, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(u_back, u, rtol=1e-8)
+    np.testing.assert_allclose(theta_back, theta, rtol=1e-10)
+    np.testing.assert_allclose(pressure, (GAMMA - 1.0) * density / theta * u, rtol=1e-8)
+    assert iterations.max() < 60
+
+
+def test_flat_recovery_is_the_sr_recovery():
+    rng = np.random.default_rng(5)
+    n = 300
+    x = rng.normal(size=(n, 3))
+    v = rng.normal(size=(n, 3))
+    v *= (rng.uniform(0, 0.9999, n) / np.linalg.norm(v, axis=1))[:, None]
+    u = 10.0 ** rng.uniform(-5, 3, n)
+    density = 10.0 ** rng.uniform(-2, 2, n)
+    momentum, energy, theta = gr_conserved(x, v, u, density, GAMMA, "minkowski")
+    gr = gr_primitives(x, momentum, energy, density, GAMMA, "minkowski")
+    sr = sr_primitives(momentum, energy, density, GAMMA)
+    for got, expected, tolerance in zip(gr[:4], sr[:4], (1e-12, 1e-9, 1e-9, 1e-12)):
+        np.testing.assert_allclose(got, expected, rtol=tolerance, atol=1e-14)
+    np.testing.assert_allclose(theta, 1.0 / np.sqrt(1.0 - np.sum(v**2, axis=1)), rtol=1e-12)
+
+
+#: The SR catalogue's cases at their default resolutions, as the GR core with
+#: the Minkowski metric runs them.
+SR_CASES = ["sr_shock_tube_1", "sr_blast_wave", "sr_wall_shock", "sr_sine_advection"]
+
+
+@pytest.mark.parametrize("name", SR_CASES)
+def test_minkowski_reproduces_the_sr_core_and_its_gates(name):
+    """Same set-up, physics = special- vs general-relativistic: every particle
+    agrees to round-off at t_end, and the GR run passes the SR case's gates."""
+    case = load_case(name)
+    dim = min(case.dims)
+    results = {}
+    for physics in ("special-relativistic", "general-relativistic"):
+        params = case.with_overrides({"physics": physics})
+        options = case.options(params, dim)
+        particles, options, _ = setup_problem(family(case.family), params, options,
+                                              case.default_resolution(dim))
+        sim = Simulation(particles, options)
+        sim.run(params["t_end"])
+        results[physics] = (sim, family(case.family).analyze(sim, params))
+    sr, gr = results["special-relativistic"][0], results["general-relativistic"][0]
+    assert gr.steps == sr.steps
+    scale = np.abs(sr.particles.momentum).max()
+    assert np.abs(gr.particles.momentum - sr.particles.momentum).max() < 1e-9 * scale
+    assert np.abs(gr.particles.x - sr.particles.x).max() < 1e-11
+    np.testing.assert_allclose(gr.particles.rho, sr.particles.rho, rtol=1e-9)
+    metrics = results["general-relativistic"][1]
+    gates = gate_results(case, dim, metrics, {})
+    checked = [g for g in gates if not g["metric"].startswith("conservation_")]
+    assert checked and all(g["passed"] for g in checked), checked
+    for key, value in results["special-relativistic"][1].items():
+        if isinstance(value, float) and math.isfinite(value) and value != 0.0:
+            assert metrics[key] == pytest.approx(value, rel=1e-6), key
+
+
+def _gas_ball(n_side: int = 6, radius: float = 20.0):
+    """A small warm ball of gas on a circular orbit about a Schwarzschild hole."""
+    spacing = 0.25
+    grid = (np.arange(n_side) - 0.5 * (n_side - 1)) * spacing
+    offsets = np.stack(np.meshgrid(grid, grid, grid, indexing="ij"), axis=-1).reshape(-1, 3)
+    x = offsets + np.array([radius, 0.0, 0.0])
+    omega = 1.0 / radius**1.5
+    v = omega * np.stack([-x[:, 1], x[:, 0], np.zeros(len(x))], axis=1)
+    particles = Particles.create(x, v, mass=1e-3 * spacing**3, u=1e-3, rho=1e-3,
+                                 h=1.3 * spacing)
+    options = Options(ndim=3, physics="general-relativistic", metric="schwarzschild",
+                      kernel="M6", eta=1.0, pairs_per_thread=0.0)
+    return particles, options
+
+
+def test_gas_in_curved_space_conserves_energy_and_is_thread_and_order_independent():
+    particles, options = _gas_ball()
+    runs = {}
+    identity, reverse = np.arange(particles.n), np.arange(particles.n)[::-1]
+    for label, threads, order in (("1", 1, identity), ("2", 2, identity),
+                                  ("reversed", 2, reverse)):
+        sim = Simulation(particles.reordered(order), options, threads=threads)
+        for _ in range(40):
+            sim.step()
+        runs[label] = (sim, order)   # stored particle i is particle order[i]: order is its own inverse
+    sim = runs["1"][0]
+    first = sim.initial
+    # sum nu epsilon: the pair terms are antisymmetric and the metric is static.
+    assert abs(sim.conserved()["energy"] - first["energy"]) < 1e-14 * abs(first["energy"])
+    assert sim.time > 10.0 and np.abs(sim.particles.u - 1e-3).max() > 1e-7   # gas did act
+    for label in ("2", "reversed"):
+        other, back = runs[label]
+        for name in ("x", "v", "momentum", "energy", "u", "rho", "h", "acc"):
+            assert np.array_equal(getattr(other.particles, name)[back],
+                                  getattr(sim.particles, name)), (label, name)
+
+
+def _geodesic_simulation(name: str, resolution: int, threads=None):
+    case = load_case(name)
+    particles, options = geodesic.setup(case.parameters, case.options(case.parameters, 3),
+                                        resolution)
+    return Simulation(particles, options.with_(pairs_per_thread=0.0), threads=threads)
+
+
+def test_test_particles_are_thread_and_order_independent_and_interleave():
+    """Two simulations stepped in turn in one process give the bits each gives
+    alone (nothing of a step is kept in the core between calls)."""
+    alone = _geodesic_simulation("geodesic_plunge", 50, threads=1)
+    for _ in range(600):
+        alone.step()
+    assert alone.absorbed_indices == [0]
+    a = _geodesic_simulation("geodesic_plunge", 50, threads=2)
+    b = _geodesic_simulation("geodesic_kerr", 50, threads=2)
+    for _ in range(600):
+        a.step()
+        b.step()
+    for name in ("x", "v", "momentum", "energy"):
+        assert np.array_equal(getattr(a.particles, name), getattr(alone.particles, name)), name
+    assert a.time == alone.time and a.absorbed == alone.absorbed
+
+
+def test_absorbed_particles_keep_the_totals():
+    """The particle that falls through the horizon leaves the run but its
+    baryon number, energy and angular momentum stay in the totals: mass and
+    angular momentum exactly, the energy to the step's error of the plunge
+    (measured 9.5e-6, 2.3e-6, 5.8e-7 at resolutions 50, 100, 200)."""
+    sim = _geodesic_simulation("geodesic_plunge", 200)
+    before = sim.conserved()
+    while not sim.absorbed_indices:
+        sim.step()
+    after = sim.conserved()
+    assert sim.particles.n == 2 and sim.absorbed["mass"] == 1.0
+    assert after["mass"] == before["mass"]
+    assert after["energy"] == pytest.approx(before["energy"], rel=1e-6)
+    assert after["angular_momentum_z"] == pytest.approx(before["angular_momentum_z"], rel=1e-13)
+    result = run_case(load_case("geodesic_plunge"), 3, resolution=50,
+                      overrides={"t_end": 60.0})
+    assert result["conservation"]["mass_relative"] == 0.0
+    assert "momentum_x" not in result["conservation"]   # the metric exerts a net force
+
+
+def test_circular_orbit_keeps_its_radius_to_second_order():
+    """The symplectic step: a circular orbit's radius error is O(dt^2) and does
+    not grow over the orbits (bounded, not secular)."""
+    spreads = []
+    for resolution in (200, 400):
+        sim = _geodesic_simulation("geodesic_schwarzschild", resolution)
+        radii = []
+        sim.run(1000.0, callback=lambda s: radii.append(np.linalg.norm(s.particles.x[0])))
+        radii = np.array(radii)
+        spreads.append(np.abs(radii - 10.0).max())
+        half = len(radii) // 2
+        assert np.abs(radii[half:] - 10.0).max() < 1.5 * np.abs(radii[:half] - 10.0).max()
+    assert spreads[0] / spreads[1] == pytest.approx(4.0, rel=0.1)
+
+
+@pytest.mark.parametrize("change,text", [
+    (dict(metric="kerr", black_hole_spin=1.2), "black_hole_spin"),
+    (dict(metric="schwarzschild", black_hole_spin=0.5), "no spin"),
+    (dict(metric="schwarzschild", ndim=2), "needs ndim = 3"),
+    (dict(metric="schwarzschild", black_hole_mass=0.0), "black_hole_mass must be positive"),
+    (dict(metric="schwarzschild", boundary=("periodic",) * 3), "open boundaries"),
+    (dict(physics="special-relativistic", metric="kerr"), "need physics = general-relativistic"),
+    (dict(physics="special-relativistic", test_particles=True), "need physics = general"),
+    (dict(physics="special-relativistic", accretion_radius=1.0), "accretion_radius needs"),
+    (dict(accretion_radius=-1.0), "accretion_radius must be >= 0"),
+    (dict(metric="wormhole"), "unknown metric"),
+])
+def test_bad_gr_options_are_errors_naming_them(change, text):
+    settings = dict(ndim=3, physics="general-relativistic")
+    settings.update(change)
+    with pytest.raises(SphInputError, match=text):
+        Options(**settings).configure()
+
+
+@pytest.mark.parametrize("edit,text", [
+    (lambda x, v, u: v.__setitem__(0, [0.0, 1.5, 0.0]), "not timelike"),
+    (lambda x, v, u: u.__setitem__(0, 1.0), "test particles are dust and need u = 0"),
+    (lambda x, v, u: x.__setitem__(0, [np.nan, 0.0, 0.0]), "particle 1"),
+])
+def test_bad_test_particles_are_named(edit, text):
+    x = np.array([[10.0, 0.0, 0.0], [12.0, 0.0, 0.0]])
+    v = np.zeros((2, 3))
+    u = np.zeros(2)
+    edit(x, v, u)
+    particles = Particles.create(x, v, mass=1.0, u=u, rho=1.0, h=1.0)
+    options = Options(ndim=3, physics="general-relativistic", metric="schwarzschild",
+                      test_particles=True)
+    with pytest.raises(SphInputError, match=text):
+        Simulation(particles, options)
+
+
+def _export_plunge(tmp_path, t_end: float, **extra):
+    from sphbench.cli import main as sphbench_main
+    from sphbench.ic_export import namelist_text
+    argv = ["ic", "geodesic_plunge", "--resolution", "100", "--set", f"t_end={t_end}",
+            "--out", str(tmp_path / "ic.h5"), "--namelist", str(tmp_path / "params.nml")]
+    assert sphbench_main(argv) == 0
+    text = (tmp_path / "params.nml").read_text()
+    assert "physics = 'general-relativistic'" in text and "accretion_radius = 1.0" in text
+    lines = "".join(f"  {line}\n" for line in namelist_text(extra).splitlines()[1:-1])
+    (tmp_path / "params.nml").write_text(text.replace("\n/\n", "\n" + lines + "/\n"))
+    return tmp_path / "params.nml"
+
+
+def test_sphcore_runs_the_plunge_as_python_does_and_restarts_bit_for_bit(tmp_path):
+    """sphcore with physics = 'general-relativistic', test particles and the
+    accretion radius: the particle data of every output and the absorbed totals
+    are Python's bits; a restart after the absorption continues bit for bit."""
+    import h5py
+    from sphbench.ic_export import set_up
+    from sphbench.snapshot import read_snapshot
+    from test_sphcore import SPHCORE, run_sphcore
+    from test_sphcore_sr import assert_same_state, check, state, with_entries
+    if SPHCORE is None:
+        pytest.skip("sphcore is not built")
+    interval, t_end = 20.0, 100.0
+    params = _export_plunge(tmp_path, t_end, snapshot_interval=interval, log_every=0)
+    check(run_sphcore(params, threads=2))
+
+    ic = set_up("geodesic_plunge", None, 100, {"t_end": t_end})
+    sim = Simulation(ic.particles, ic.options, threads=1)
+    states = {}
+    sim.run(t_end, stop_times=tuple(k * interval for k in range(1, 5)),
+            callback=lambda s: states.__setitem__(s.time, (s.particles.x.copy(),
+                                                           s.particles.momentum.copy())))
+    assert sim.absorbed_indices == [0]
+    for number in range(1, 6):
+        data = read_snapshot(tmp_path / f"snapshot_{number:04d}.hdf5")
+        x, momentum = states[number * interval]
+        assert np.array_equal(data["Coordinates"], x)
+        assert np.array_equal(data["CanonicalMomentum"], momentum)
+    with h5py.File(tmp_path / "ic_final.hdf5", "r") as f:
+        absorbed = f["RestartData"].attrs["AbsorbedTotals"]
+        assert f["Parameters"].attrs["metric"] == b"schwarzschild"
+    assert absorbed[0] == sim.absorbed["mass"] and absorbed[1] == sim.absorbed["energy"]
+
+    # Stopped at t = 60 (after the absorption at t ~ 40) and continued.
+    check(run_sphcore(with_entries(params, tmp_path / "b.nml", output_file="b_final.hdf5",
+                                   snapshot_prefix="b", t_end=60.0)))
+    check(run_sphcore(with_entries(params, tmp_path / "c.nml", ic_file="b_final.hdf5",
+                                   output_file="c_final.hdf5", snapshot_prefix="c",
+                                   restart=True)))
+    assert_same_state(state(tmp_path / "c_final.hdf5"), state(tmp_path / "ic_final.hdf5"))
+    with h5py.File(tmp_path / "c_final.hdf5", "r") as f:
+        assert np.array_equal(f["RestartData"].attrs["AbsorbedTotals"], absorbed)
