@@ -234,6 +234,8 @@ contains
     call primitive_extras(opt, s)
     call force_pass(opt, s, status, message)
     if (status /= SPH_OK) return
+    ! The second kick takes the new hydrodynamic rate (and F_g at x_n+1, S_n+1/2).
+    if (general) call split_rates(opt, s)
 
     do a = 1, s%n
       if (s%frozen(a) /= 0) cycle

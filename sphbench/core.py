@@ -765,6 +765,13 @@ class Simulation:
         return totals
 
 
+def relativistic(options: Options) -> str:
+    """The physics a relativistic problem runs with: the options' own when they
+    are special- or general-relativistic (the SR tests on the GR core with the
+    Minkowski metric), special-relativistic otherwise."""
+    return options.physics if options.relativistic else "special-relativistic"
+
+
 def _relativistic_totals(p: Particles) -> dict[str, float]:
     """sum nu, sum nu epsilon, sum nu S and (3D) sum nu (x S_y - y S_x): the
     conserved totals of SR, and of GR on a static (axisymmetric) metric, where

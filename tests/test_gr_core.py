@@ -79,8 +79,11 @@ SR_CASES = ["sr_shock_tube_1", "sr_blast_wave", "sr_wall_shock", "sr_sine_advect
 
 @pytest.mark.parametrize("name", SR_CASES)
 def test_minkowski_reproduces_the_sr_core_and_its_gates(name):
-    """Same set-up, physics = special- vs general-relativistic: every particle
-    agrees to round-off at t_end, and the GR run passes the SR case's gates."""
+    """Same set-up, physics = special- vs general-relativistic: after three steps
+    the canonical momenta agree to a few ulp, at t_end to the level at which
+    the SR core itself moves when every u is changed by one ulp (measured
+    1.9e-13, 1.7e-13, 3.0e-13, 1.3e-12 against 2.4e-13, 1.5e-13, 0, 2.0e-12 of
+    max |S|), in the same number of steps; the GR run passes the case's gates."""
     case = load_case(name)
     dim = min(case.dims)
     results = {}
@@ -89,22 +92,24 @@ def test_minkowski_reproduces_the_sr_core_and_its_gates(name):
         options = case.options(params, dim)
         particles, options, _ = setup_problem(family(case.family), params, options,
                                               case.default_resolution(dim))
+        assert options.physics == physics
         sim = Simulation(particles, options)
+        for _ in range(3):
+            sim.step()
+        early = sim.particles.momentum.copy()
         sim.run(params["t_end"])
-        results[physics] = (sim, family(case.family).analyze(sim, params))
-    sr, gr = results["special-relativistic"][0], results["general-relativistic"][0]
+        results[physics] = (sim, early, family(case.family).analyze(sim, params))
+    (sr, sr_early, sr_metrics), (gr, gr_early, metrics) = results.values()
     assert gr.steps == sr.steps
-    scale = np.abs(sr.particles.momentum).max()
-    assert np.abs(gr.particles.momentum - sr.particles.momentum).max() < 1e-9 * scale
-    assert np.abs(gr.particles.x - sr.particles.x).max() < 1e-11
-    np.testing.assert_allclose(gr.particles.rho, sr.particles.rho, rtol=1e-9)
-    metrics = results["general-relativistic"][1]
+    assert np.abs(gr_early - sr_early).max() <= 1e-14 * np.abs(sr_early).max()
+    assert np.abs(gr.particles.momentum - sr.particles.momentum).max() <= \
+        1e-11 * np.abs(sr.particles.momentum).max()
+    assert np.abs(gr.particles.x - sr.particles.x).max() < 1e-12
     gates = gate_results(case, dim, metrics, {})
     checked = [g for g in gates if not g["metric"].startswith("conservation_")]
     assert checked and all(g["passed"] for g in checked), checked
-    for key, value in results["special-relativistic"][1].items():
-        if isinstance(value, float) and math.isfinite(value) and value != 0.0:
-            assert metrics[key] == pytest.approx(value, rel=1e-6), key
+    for key, value in sr_metrics.items():
+        assert metrics[key] == pytest.approx(value, rel=1e-9), key
 
 
 def _gas_ball(n_side: int = 6, radius: float = 20.0):
@@ -142,6 +147,32 @@ def test_gas_in_curved_space_conserves_energy_and_is_thread_and_order_independen
         for name in ("x", "v", "momentum", "energy", "u", "rho", "h", "acc"):
             assert np.array_equal(getattr(other.particles, name)[back],
                                   getattr(sim.particles, name)), (label, name)
+
+
+def test_gas_in_flat_space_conserves_momentum_and_in_curved_space_angular_momentum():
+    """In the Minkowski metric the pair terms alone act: sum nu S is conserved to
+    round-off.  About the hole the pair forces are central and the metric's
+    source keeps U_phi of each particle, so sum nu (x S_y - y S_x) changes only
+    by the step's error, at second order (measured to t = 5: 6.4e-10, 1.7e-10
+    of itself at courant 0.3, 0.15)."""
+    particles, options = _gas_ball()
+    flat = Simulation(particles.reordered(np.arange(particles.n)), options.with_(
+        metric="minkowski"))
+    for _ in range(40):
+        flat.step()
+    start, end = flat.initial, flat.conserved()
+    scale = np.sum(flat.particles.mass * np.linalg.norm(flat.particles.momentum, axis=1))
+    for axis in "xyz":
+        assert abs(end[f"momentum_{axis}"] - start[f"momentum_{axis}"]) < 1e-14 * scale
+    drifts = []
+    for courant in (0.3, 0.15):
+        curved = Simulation(particles.reordered(np.arange(particles.n)),
+                            options.with_(courant=courant))
+        curved.run(5.0)
+        drifts.append(abs(curved.conserved()["angular_momentum_z"]
+                          / curved.initial["angular_momentum_z"] - 1.0))
+    assert drifts[0] < 7.7e-10   # measured 6.4e-10, +20 %
+    assert drifts[0] / drifts[1] == pytest.approx(4.0, rel=0.25)
 
 
 def _geodesic_simulation(name: str, resolution: int, threads=None):

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from sphbench.core import Options, Simulation
+from sphbench.core import Options, Simulation, relativistic
 from sphbench.metrics import l1_error
 from sphbench.problems import advection
 
@@ -38,7 +38,7 @@ def setup(params: dict, options: Options, resolution: int):
         raise ValueError("the relativistic sine advection exists in 1D")
     if not abs(params["velocity"]) < 1:
         raise ValueError("velocity must satisfy |v| < 1")
-    particles, options = advection.setup(params, options.with_(physics="special-relativistic"),
+    particles, options = advection.setup(params, options.with_(physics=relativistic(options)),
                                          resolution)
     lorentz = 1.0 / math.sqrt(1.0 - params["velocity"] ** 2)
     rest = particles.rho / lorentz

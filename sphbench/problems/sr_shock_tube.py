@@ -26,7 +26,7 @@ import math
 import numpy as np
 from scipy import optimize
 
-from sphbench.core import Options, Particles, Simulation
+from sphbench.core import Options, Particles, Simulation, relativistic
 from sphbench.exact.sr_riemann import sample
 from sphbench.metrics import l1_error
 from sphbench.problems import shock_tube
@@ -62,7 +62,7 @@ def rest_frame_state(state) -> tuple[float, float, float]:
 def setup(params: dict, options: Options, resolution: int):
     if options.ndim != 1:
         raise ValueError("the relativistic shock tubes exist in 1D")
-    options = options.with_(physics="special-relativistic")
+    options = options.with_(physics=relativistic(options))
     particles, options = shock_tube.setup(params, options, resolution)
     gamma = options.gamma
     x = particles.x[:, 0]

@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from sphbench.core import Options, Particles, Simulation
+from sphbench.core import Options, Particles, Simulation, relativistic
 from sphbench.ics.budget import check_particle_count
 from sphbench.ics.lattice import hexagonal_rows
 from sphbench.metrics import l1_error
@@ -123,7 +123,7 @@ def setup(params: dict, options: Options, resolution: int):
         raise ValueError("velocity must satisfy |v| < 1")
     x = positions(resolution)
     nx, ny = layout(resolution)["outer"]
-    options = options.with_(physics="special-relativistic",
+    options = options.with_(physics=relativistic(options),
                             boundary=("periodic", "periodic", "open"),
                             lower=(0.0, 0.0, 0.0), upper=(1.0, 1.0, 1.0))
     density = np.where(_inside(x, 0.0), params["rho_inside"], params["rho_outside"])

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from sphbench.core import Options, Particles, Simulation
+from sphbench.core import Options, Particles, Simulation, relativistic
 from sphbench.exact.sr_wall_shock import solve
 from sphbench.ics.budget import check_particle_count
 from sphbench.metrics import l1_error
@@ -62,7 +62,7 @@ def setup(params: dict, options: Options, resolution: int):
     x = LOWER + (np.arange(count) + 0.5) * (WALL - LOWER) / count
     density = float(params["density"])
     mass = density * (WALL - LOWER) / count
-    options = options.with_(physics="special-relativistic", boundary=("mirror", "open", "open"),
+    options = options.with_(physics=relativistic(options), boundary=("mirror", "open", "open"),
                             lower=(LOWER, 0.0, 0.0), upper=(WALL, 1.0, 1.0))
     particles = Particles.create(x, np.full(count, _speed(lorentz)), mass, float(params["u1"]),
                                  density, eta=options.eta)
