@@ -17,7 +17,7 @@ module api
   use sph_driver, only: driver_configure, driver_options, driver_derivatives, driver_step, &
                         driver_sr_derivatives, driver_sr_step, driver_part, driver_accrete
   use sph_sr_step, only: sr_recover_all
-  use sph_metric, only: metric_t, METRIC_MINKOWSKI, METRIC_KERR, metric_at, &
+  use sph_metric, only: metric_t, METRIC_MINKOWSKI, METRIC_MOVING_FRAME, is_curved, metric_at, &
                         metric_derivatives, spheroidal_radius
   use sph_gr_primitives, only: gr_conserved, gr_recover
   use sph_sr_primitives, only: RECOVER_OK
@@ -53,14 +53,15 @@ contains
                        gravitational_constant, opening_angle, softening, softening_length, &
                        free_fall_factor, orbit_factor, external_potential, potential_mass, &
                        potential_centre, schwarzschild_radius, pairs_per_thread, metric, &
-                       black_hole_mass, black_hole_spin, test_particles, status, message)
+                       black_hole_mass, black_hole_spin, test_particles, frame_velocity, status, &
+                       message)
     integer(c_int), intent(in) :: ndim, kernel, h_max_iterations, formulation, physics
     integer(c_int), intent(in) :: self_gravity, softening, external_potential
     real(c_double), intent(in) :: gravitational_constant, opening_angle, softening_length
     real(c_double), intent(in) :: free_fall_factor, orbit_factor, potential_mass
     real(c_double), intent(in) :: potential_centre(3), schwarzschild_radius, pairs_per_thread
     integer(c_int), intent(in) :: metric, test_particles
-    real(c_double), intent(in) :: black_hole_mass, black_hole_spin
+    real(c_double), intent(in) :: black_hole_mass, black_hole_spin, frame_velocity(3)
     integer(c_int), intent(in) :: sr_dissipation, cond_signal
     integer(c_int), intent(in) :: av_switch, cond_switch, gradient, volume, reconstruction
     real(c_double), intent(in) :: volume_exponent
@@ -117,6 +118,7 @@ contains
     opt%black_hole_mass = black_hole_mass
     opt%black_hole_spin = black_hole_spin
     opt%test_particles = test_particles /= 0
+    opt%frame_velocity = frame_velocity
     call driver_configure(opt, stat, message)
     status = stat
   end subroutine configure
@@ -354,11 +356,11 @@ contains
 
   !> The metric at n points x (3, n) (for tests and the accretion boundary):
   !> g_mu_nu, g^mu_nu (index 1 = t), sqrt(-g), d g_mu_nu / d x^i and the
-  !> spheroidal radius r.  metric = 0 Minkowski, 1 Schwarzschild, 2 Kerr.
-  subroutine gr_metric(metric, mass, spin, n, x, g, g_inverse, sqrt_minus_g, dg, radius, &
-                       status, message)
+  !> spheroidal radius r.  metric = 0 Minkowski, 1 Schwarzschild, 2 Kerr, 3 moving frame.
+  subroutine gr_metric(metric, mass, spin, frame_velocity, n, x, g, g_inverse, sqrt_minus_g, &
+                       dg, radius, status, message)
     integer(c_int), intent(in) :: metric, n
-    real(c_double), intent(in) :: mass, spin, x(3, n)
+    real(c_double), intent(in) :: mass, spin, frame_velocity(3), x(3, n)
     real(c_double), intent(out) :: g(4, 4, n), g_inverse(4, 4, n), sqrt_minus_g(n)
     real(c_double), intent(out) :: dg(4, 4, 3, n), radius(n)
     integer(c_int), intent(out) :: status
@@ -371,7 +373,7 @@ contains
     sqrt_minus_g = 0.0_dp
     dg = 0.0_dp
     radius = 0.0_dp
-    call metric_of(metric, mass, spin, m, stat, message)
+    call metric_of(metric, mass, spin, frame_velocity, m, stat, message)
     status = stat
     if (stat /= SPH_OK) return
     do a = 1, n
@@ -386,10 +388,10 @@ contains
 
   !> Primitives (v, u, P, Theta) from S_i, epsilon and N* at positions x with
   !> the metric (for tests); `pressure` holds first guesses on entry.
-  subroutine gr_primitives(metric, mass, spin, gas_gamma, n, x, momentum, energy, density, &
-                           v, u, pressure, theta, iterations, status, message)
+  subroutine gr_primitives(metric, mass, spin, frame_velocity, gas_gamma, n, x, momentum, &
+                           energy, density, v, u, pressure, theta, iterations, status, message)
     integer(c_int), intent(in) :: metric, n
-    real(c_double), intent(in) :: mass, spin, gas_gamma, x(3, n), momentum(3, n), energy(n)
+    real(c_double), intent(in) :: mass, spin, frame_velocity(3), gas_gamma, x(3, n), momentum(3, n), energy(n)
     real(c_double), intent(in) :: density(n)
     real(c_double), intent(inout) :: v(3, n), u(n), pressure(n), theta(n)
     integer(c_int), intent(out) :: iterations(n), status
@@ -399,7 +401,7 @@ contains
     integer :: a, stat, failure, used
     character(len=64) :: text
     iterations = 0
-    call metric_of(metric, mass, spin, m, stat, message)
+    call metric_of(metric, mass, spin, frame_velocity, m, stat, message)
     status = stat
     if (stat /= SPH_OK) return
     do a = 1, n
@@ -417,10 +419,10 @@ contains
   end subroutine gr_primitives
 
   !> S_i, epsilon and Theta from v, u and N* at positions x (for tests).
-  subroutine gr_conserved_values(metric, mass, spin, gas_gamma, n, x, v, u, density, &
-                                 momentum, energy, theta, status, message)
+  subroutine gr_conserved_values(metric, mass, spin, frame_velocity, gas_gamma, n, x, v, u, &
+                                 density, momentum, energy, theta, status, message)
     integer(c_int), intent(in) :: metric, n
-    real(c_double), intent(in) :: mass, spin, gas_gamma, x(3, n), v(3, n), u(n), density(n)
+    real(c_double), intent(in) :: mass, spin, frame_velocity(3), gas_gamma, x(3, n), v(3, n), u(n), density(n)
     real(c_double), intent(out) :: momentum(3, n), energy(n), theta(n)
     integer(c_int), intent(out) :: status
     character(len=256), intent(out) :: message
@@ -431,7 +433,7 @@ contains
     momentum = 0.0_dp
     energy = 0.0_dp
     theta = 0.0_dp
-    call metric_of(metric, mass, spin, m, stat, message)
+    call metric_of(metric, mass, spin, frame_velocity, m, stat, message)
     status = stat
     if (stat /= SPH_OK) return
     do a = 1, n
@@ -447,24 +449,27 @@ contains
     end do
   end subroutine gr_conserved_values
 
-  subroutine metric_of(metric, mass, spin, m, status, message)
+  subroutine metric_of(metric, mass, spin, frame_velocity, m, status, message)
     integer(c_int), intent(in) :: metric
-    real(c_double), intent(in) :: mass, spin
+    real(c_double), intent(in) :: mass, spin, frame_velocity(3)
     type(metric_t), intent(out) :: m
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     status = SPH_OK
     message = ''
-    if (metric < METRIC_MINKOWSKI .or. metric > METRIC_KERR) then
+    m%kind = metric
+    m%mass = mass
+    m%spin = spin
+    m%frame_velocity = frame_velocity
+    if (metric < METRIC_MINKOWSKI .or. metric > METRIC_MOVING_FRAME) then
       call set_error(status, message, SPH_ERR_INPUT, 'unknown metric id')
-    else if (metric /= METRIC_MINKOWSKI .and. .not. mass > 0.0_dp) then
+    else if (.not. norm2(frame_velocity) < 1.0_dp) then
+      call set_error(status, message, SPH_ERR_INPUT, 'frame_velocity must have |V| < 1')
+    else if (is_curved(m) .and. .not. mass > 0.0_dp) then
       call set_error(status, message, SPH_ERR_INPUT, 'black_hole_mass must be positive')
     else if (.not. abs(spin) <= 1.0_dp) then
       call set_error(status, message, SPH_ERR_INPUT, 'black_hole_spin must be in [-1, 1]')
     end if
-    m%kind = metric
-    m%mass = mass
-    m%spin = spin
   end subroutine metric_of
 
   !> One part of a derivative evaluation alone, for the benchmarks: part 1 =

@@ -4,7 +4,7 @@ module sph_config
   use sph_kinds, only: dp
   use sph_errors, only: SPH_OK, SPH_ERR_INPUT, set_error
   use sph_kernels, only: kernel_is_valid, kernel_support
-  use sph_metric, only: METRIC_MINKOWSKI, METRIC_SCHWARZSCHILD, METRIC_KERR
+  use sph_metric, only: METRIC_MINKOWSKI, METRIC_SCHWARZSCHILD, METRIC_KERR, METRIC_MOVING_FRAME
   use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
   implicit none
   private
@@ -150,6 +150,8 @@ module sph_config
     real(dp) :: black_hole_mass = 1.0_dp
     real(dp) :: black_hole_spin = 0.0_dp
     logical :: test_particles = .false.
+    !> metric = moving-frame: the frame's velocity V (|V| < 1).
+    real(dp) :: frame_velocity(3) = 0.0_dp
   end type sph_options_t
 
   public :: validate_options, uses_cullen_dehnen, implied_neighbours
@@ -281,13 +283,18 @@ contains
 
     !> The background metric of general-relativistic runs.
     subroutine check_metric()
-      if (opt%metric < METRIC_MINKOWSKI .or. opt%metric > METRIC_KERR) then
+      if (opt%metric < METRIC_MINKOWSKI .or. opt%metric > METRIC_MOVING_FRAME) then
         call set_error(status, message, SPH_ERR_INPUT, 'unknown metric id')
+      else if (.not. (all(ieee_is_finite(opt%frame_velocity)) .and. &
+                      norm2(opt%frame_velocity) < 1.0_dp)) then
+        call set_error(status, message, SPH_ERR_INPUT, 'frame_velocity must have |V| < 1')
+      else if (opt%metric /= METRIC_MOVING_FRAME .and. any(opt%frame_velocity /= 0.0_dp)) then
+        call set_error(status, message, SPH_ERR_INPUT, 'frame_velocity needs metric = moving-frame')
       else if (opt%physics /= PHYSICS_GENERAL_RELATIVISTIC .and. &
                (opt%metric /= METRIC_MINKOWSKI .or. opt%test_particles)) then
         call set_error(status, message, SPH_ERR_INPUT, &
                        'metric and test_particles need physics = general-relativistic')
-      else if (opt%metric == METRIC_MINKOWSKI) then
+      else if (opt%metric == METRIC_MINKOWSKI .or. opt%metric == METRIC_MOVING_FRAME) then
         return
       else if (opt%ndim /= 3) then
         call set_error(status, message, SPH_ERR_INPUT, &

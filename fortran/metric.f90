@@ -14,6 +14,11 @@
 !> hole in the +phi direction (g_t_phi = -f a (x^2 + y^2)/(r^2 + a^2) < 0, as
 !> in Boyer-Lindquist).  Schwarzschild is a = 0 (r = |x|), Minkowski f = 0.
 !>
+!> Flat space in a frame moving at velocity V (x' = x - V t, t' = t; a test of
+!> the lapse and shift terms with a known solution):
+!>   g_00 = -(1 - V^2), g_0i = V_i, g_ij = delta_ij;
+!>   g^00 = -1, g^0i = V^i, g^ij = delta_ij - V^i V^j;  det g = -1.
+!>
 !> Pure functions of a small derived type: the GR step calls metric_at once
 !> per particle, never inside a pair loop.
 module sph_metric
@@ -24,17 +29,26 @@ module sph_metric
   integer, parameter, public :: METRIC_MINKOWSKI = 0
   integer, parameter, public :: METRIC_SCHWARZSCHILD = 1
   integer, parameter, public :: METRIC_KERR = 2
+  integer, parameter, public :: METRIC_MOVING_FRAME = 3
 
   !> The background: its kind, the hole's mass M and dimensionless spin chi = a / M.
   type, public :: metric_t
     integer :: kind = METRIC_MINKOWSKI
     real(dp) :: mass = 0.0_dp
     real(dp) :: spin = 0.0_dp
+    real(dp) :: frame_velocity(3) = 0.0_dp   !< V of the moving frame
   end type metric_t
 
-  public :: metric_at, metric_derivatives, spheroidal_radius, horizon_radius
+  public :: metric_at, metric_derivatives, spheroidal_radius, horizon_radius, is_curved
 
 contains
+
+  !> Whether the metric has a hole (Schwarzschild, Kerr): flat ones have no
+  !> source terms and no orbit time step.
+  pure logical function is_curved(m)
+    type(metric_t), intent(in) :: m
+    is_curved = m%kind == METRIC_SCHWARZSCHILD .or. m%kind == METRIC_KERR
+  end function is_curved
 
   !> The spin parameter a = chi M (zero unless Kerr).
   pure real(dp) function spin_length(m) result(a)
@@ -48,7 +62,7 @@ contains
     type(metric_t), intent(in) :: m
     real(dp) :: a
     r_plus = 0.0_dp
-    if (m%kind == METRIC_MINKOWSKI) return
+    if (m%kind == METRIC_MINKOWSKI .or. m%kind == METRIC_MOVING_FRAME) return
     a = spin_length(m)
     r_plus = m%mass + sqrt(max(m%mass**2 - a**2, 0.0_dp))
   end function horizon_radius
@@ -81,7 +95,7 @@ contains
     real(dp) :: a, r, r2a2
     l = [1.0_dp, 0.0_dp, 0.0_dp, 0.0_dp]
     f = 0.0_dp
-    if (m%kind == METRIC_MINKOWSKI) return
+    if (m%kind == METRIC_MINKOWSKI .or. m%kind == METRIC_MOVING_FRAME) return
     a = spin_length(m)
     r = spheroidal_radius(m, x)
     r2a2 = r*r + a*a
@@ -114,6 +128,19 @@ contains
       g_inverse(mu, mu) = g_inverse(mu, mu) + 1.0_dp
     end do
     sqrt_minus_g = 1.0_dp
+    if (m%kind /= METRIC_MOVING_FRAME) return
+    associate (w => m%frame_velocity)
+      g(0, 0) = -(1.0_dp - dot_product(w, w))
+      g(0, 1:3) = w
+      g(1:3, 0) = w
+      g_inverse(0, 1:3) = w
+      g_inverse(1:3, 0) = w
+      do nu = 1, 3
+        do mu = 1, 3
+          g_inverse(mu, nu) = g_inverse(mu, nu) - w(mu)*w(nu)
+        end do
+      end do
+    end associate
   end subroutine metric_at
 
   !> dg(mu, nu, i) = d g_mu_nu / d x^i at x (the metrics are static: no d/dt).
@@ -128,7 +155,7 @@ contains
     integer :: i, mu, nu
 
     dg = 0.0_dp
-    if (m%kind == METRIC_MINKOWSKI) return
+    if (m%kind == METRIC_MINKOWSKI .or. m%kind == METRIC_MOVING_FRAME) return
     a = spin_length(m)
     call kerr_schild_parts(m, x, f, l)
     r = spheroidal_radius(m, x)

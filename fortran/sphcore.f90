@@ -42,7 +42,7 @@ module sphcore_setup
                         SR_DISSIPATION_PRESSURE, SR_DISSIPATION_JUMP, &
                         SELF_GRAVITY_NONE, SELF_GRAVITY_TREE, SOFTENING_KERNEL, SOFTENING_FIXED, &
                         POTENTIAL_NONE, POTENTIAL_POINT_MASS, POTENTIAL_PACZYNSKI_WIITA
-  use sph_metric, only: METRIC_MINKOWSKI, METRIC_SCHWARZSCHILD, METRIC_KERR
+  use sph_metric, only: METRIC_MINKOWSKI, METRIC_SCHWARZSCHILD, METRIC_KERR, METRIC_MOVING_FRAME
   use sph_io_hdf5, only: snapshot_params_t, param_add
   implicit none
   private
@@ -103,6 +103,7 @@ module sphcore_setup
     real(dp) :: black_hole_spin = 0.0_dp
     logical :: test_particles = .false.
     real(dp) :: accretion_radius = 0.0_dp
+    real(dp) :: frame_velocity(3) = 0.0_dp
     integer :: max_steps = 10000000
     integer :: log_every = 100                     !< steps between log lines (0: none)
     character(len=PATH_LEN) :: log_file = ''       !< CSV log of conserved quantities ('': none)
@@ -142,6 +143,7 @@ contains
     real(dp) :: gravitational_constant, opening_angle, softening_length, free_fall_factor
     real(dp) :: orbit_factor, potential_mass, potential_centre(3), schwarzschild_radius
     real(dp) :: pairs_per_thread, black_hole_mass, black_hole_spin, accretion_radius
+    real(dp) :: frame_velocity(3)
     character(len=NAME_LEN) :: metric
     logical :: test_particles
     character(len=PATH_LEN) :: log_file, snapshot_prefix
@@ -156,7 +158,7 @@ contains
       sr_dissipation, cond_signal, self_gravity, gravitational_constant, opening_angle, &
       softening, softening_length, free_fall_factor, orbit_factor, external_potential, &
       potential_mass, potential_centre, schwarzschild_radius, pairs_per_thread, metric, &
-      black_hole_mass, black_hole_spin, test_particles, accretion_radius
+      black_hole_mass, black_hole_spin, test_particles, accretion_radius, frame_velocity
     character(len=512) :: iomsg
     integer :: unit, ios
 
@@ -211,6 +213,7 @@ contains
     black_hole_spin = p%black_hole_spin
     test_particles = p%test_particles
     accretion_radius = p%accretion_radius
+    frame_velocity = p%frame_velocity
     max_steps = p%max_steps
     log_every = p%log_every
     log_file = p%log_file
@@ -286,6 +289,7 @@ contains
     p%black_hole_spin = black_hole_spin
     p%test_particles = test_particles
     p%accretion_radius = accretion_radius
+    p%frame_velocity = frame_velocity
     p%max_steps = max_steps
     p%log_every = log_every
     p%log_file = adjustl(log_file)
@@ -394,7 +398,7 @@ contains
 
     logical function is_key(name)
       character(len=*), intent(in) :: name
-      character(len=24), parameter :: keys(57) = [character(len=24) :: &
+      character(len=24), parameter :: keys(58) = [character(len=24) :: &
         'ic_file', 'output_file', 't_end', 'ndim', 'kernel', 'eta', 'h_tolerance', &
         'h_max_iterations', 'gamma', 'formulation', 'alpha', 'alpha_min', 'alpha_max', &
         'beta', 'av_switch', 'av_decay', 'alpha_u', 'cond_switch', 'courant', &
@@ -405,7 +409,8 @@ contains
         'self_gravity', 'gravitational_constant', 'opening_angle', 'softening', &
         'softening_length', 'free_fall_factor', 'orbit_factor', 'external_potential', &
         'potential_mass', 'potential_centre', 'schwarzschild_radius', 'pairs_per_thread', &
-        'metric', 'black_hole_mass', 'black_hole_spin', 'test_particles', 'accretion_radius']
+        'metric', 'black_hole_mass', 'black_hole_spin', 'test_particles', 'accretion_radius', &
+        'frame_velocity']
       is_key = len_trim(name) > 0 .and. any(keys == name)
     end function is_key
 
@@ -470,8 +475,10 @@ contains
     o%black_hole_mass = p%black_hole_mass
     o%black_hole_spin = p%black_hole_spin
     o%test_particles = p%test_particles
-    call choose('metric', p%metric, [character(len=24) :: 'minkowski', 'schwarzschild', 'kerr'], &
-                [METRIC_MINKOWSKI, METRIC_SCHWARZSCHILD, METRIC_KERR], o%metric)
+    o%frame_velocity = p%frame_velocity
+    call choose('metric', p%metric, [character(len=24) :: 'minkowski', 'schwarzschild', 'kerr', &
+                                     'moving-frame'], &
+                [METRIC_MINKOWSKI, METRIC_SCHWARZSCHILD, METRIC_KERR, METRIC_MOVING_FRAME], o%metric)
     if (status == SPH_OK .and. .not. (ieee_is_finite(p%accretion_radius) .and. &
                                       p%accretion_radius >= 0.0_dp)) &
       call set_error(status, message, SPH_ERR_INPUT, 'accretion_radius must be >= 0')
@@ -609,6 +616,7 @@ contains
     call param_add(list, 'black_hole_spin', p%black_hole_spin)
     call param_add(list, 'test_particles', merge(1, 0, p%test_particles))
     call param_add(list, 'accretion_radius', p%accretion_radius)
+    call param_add(list, 'frame_velocity', p%frame_velocity)
     call param_add(list, 'max_steps', p%max_steps)
     call param_add(list, 'log_every', p%log_every)
     call param_add(list, 'log_file', p%log_file)
@@ -650,7 +658,7 @@ contains
       real_text(p%schwarzschild_radius)//';metric='//trim(p%metric)//';black_hole_mass='// &
       real_text(p%black_hole_mass)//';black_hole_spin='//real_text(p%black_hole_spin)// &
       ';test_particles='//merge('T', 'F', p%test_particles)//';accretion_radius='// &
-      real_text(p%accretion_radius)
+      real_text(p%accretion_radius)//';frame_velocity='//reals_text(p%frame_velocity)
   contains
     function real_text(x) result(s)
       real(dp), intent(in) :: x
@@ -1079,7 +1087,7 @@ contains
       '  opening_angle softening softening_length free_fall_factor orbit_factor', &
       '  external_potential potential_mass potential_centre schwarzschild_radius', &
       '  pairs_per_thread metric black_hole_mass black_hole_spin test_particles', &
-      '  accretion_radius', &
+      '  accretion_radius frame_velocity', &
       'Sinks (point masses) come from PartType5 of ic_file.', &
       'Defaults are those of sphbench.core.Options. restart = .true. continues the run', &
       'saved in ic_file (any sphcore snapshot) bit for bit. Exit status: 0 on success,', &

@@ -41,7 +41,7 @@ module sph_sr_step
   use sph_sr_hydro, only: compute_sr_forces
   use sph_sr_primitives, only: sr_conserved, sr_recover, sr_sound_speed, RECOVER_OK, &
                                RECOVER_NOT_FINITE, RECOVER_DENSITY, RECOVER_UNPHYSICAL
-  use sph_metric, only: metric_t, METRIC_MINKOWSKI, metric_at, metric_derivatives, &
+  use sph_metric, only: metric_t, is_curved, metric_at, metric_derivatives, &
                         spheroidal_radius
   use sph_gr_primitives, only: gr_conserved, gr_recover, geodesic_velocity, &
                                generalised_lorentz, RECOVER_SPACELIKE
@@ -68,6 +68,8 @@ module sph_sr_step
 
   !> The implicit kick or drift of the GR step did not converge.
   integer, parameter :: RECOVER_NO_CONVERGENCE_KICK = 101
+  !> A gas particle's coordinate speed reached 1 (see recover_range).
+  integer, parameter :: RECOVER_COORDINATE_SPEED = 102
 
 contains
 
@@ -122,6 +124,10 @@ contains
           write (text, '(a,i0,a)') 'particle ', a, ': its velocity is not timelike in the '// &
             'metric (faster than light there)'
           call set_error(status, message, SPH_ERR_STATE, trim(text))
+          return
+        end if
+        if (.not. opt%test_particles .and. .not. norm2(s%v(1:nd, a)) < 1.0_dp) then
+          call recovery_error(a, RECOVER_COORDINATE_SPEED, status, message)
           return
         end if
       else
@@ -324,6 +330,10 @@ contains
         call gr_recover(g_inverse, sqrt_minus_g, opt%gamma, s3, energy(a), density(a), v3, &
                         u(a), pressure(a), work%lorentz(a), work%failure(a), used)
       end if
+      ! The pair terms' dissipation is the SR one in the coordinate velocities,
+      ! which needs |dx/dt| < 1 (coordinates moving or turning faster allow more).
+      if (work%failure(a) == RECOVER_OK .and. .not. opt%test_particles .and. &
+          .not. norm2(v3) < 1.0_dp) work%failure(a) = RECOVER_COORDINATE_SPEED
       if (work%failure(a) == RECOVER_OK) v(1:nd, a) = v3(1:nd)
     end do
     !$omp end parallel do
@@ -356,6 +366,11 @@ contains
     case (RECOVER_SPACELIKE)
       write (text, '(a,i0,a)') 'primitive recovery: particle ', a, &
         ' has a velocity that is not timelike in the metric'
+      call set_error(status, message, SPH_ERR_STATE, trim(text))
+    case (RECOVER_COORDINATE_SPEED)
+      write (text, '(a,i0,a)') 'particle ', a, ' has a coordinate speed |dx/dt| >= 1, '// &
+        'which the dissipation of the GR core (the SR one in coordinate velocities) '// &
+        'does not support'
       call set_error(status, message, SPH_ERR_STATE, trim(text))
     case default
       write (text, '(a,i0)') 'primitive recovery: the pressure root find did not '// &
@@ -468,7 +483,7 @@ contains
     real(dp) :: vmu(0:3), enthalpy
     integer :: a, nd
     m = background_metric(opt)
-    if (m%kind == METRIC_MINKOWSKI) return
+    if (.not. is_curved(m)) return
     nd = opt%ndim
     !$omp parallel do default(shared) private(g, g_inverse, dg, sqrt_minus_g, x3, vmu, enthalpy) &
     !$omp schedule(static)
@@ -507,7 +522,7 @@ contains
     !$omp schedule(static)
     do a = 1, s%n
       work%hydro_acc(1:nd, a) = s%acc(1:nd, a)
-      if (s%frozen(a) /= 0 .or. m%kind == METRIC_MINKOWSKI) cycle
+      if (s%frozen(a) /= 0 .or. .not. is_curved(m)) cycle
       x3 = 0.0_dp
       x3(1:nd) = s%x(1:nd, a)
       v3 = 0.0_dp
@@ -579,7 +594,9 @@ contains
     do a = 1, s%n
       work%failure(a) = RECOVER_OK
       if (s%frozen(a) /= 0) then
+        ! Frozen particles keep v and move with it, as in the SR step.
         work%metric_end(1:nd, a) = 0.0_dp
+        s%x(1:nd, a) = s%x(1:nd, a) + dt*s%v(1:nd, a)
         cycle
       end if
       x0 = 0.0_dp
@@ -673,7 +690,7 @@ contains
                       pressure, theta, failure, used)
       enthalpy = 1.0_dp + opt%gamma*u
     end if
-    if (failure /= RECOVER_OK .or. m%kind == METRIC_MINKOWSKI) return
+    if (failure /= RECOVER_OK .or. .not. is_curved(m)) return
     call metric_derivatives(m, x, dg)
     force(1:opt%ndim) = metric_force(g_inverse, sqrt_minus_g, dg, v, theta, enthalpy, pressure, &
                                      density, opt%ndim)
@@ -688,6 +705,7 @@ contains
     m%kind = opt%metric
     m%mass = opt%black_hole_mass
     m%spin = opt%black_hole_spin
+    m%frame_velocity = opt%frame_velocity
   end function background_metric
 
   !> S_i, epsilon, Theta of a particle from v, u, N* with the metric at x.
@@ -735,7 +753,7 @@ contains
       if (s%frozen(a) /= 0) cycle
       if (work%signal_speed(a) > 0.0_dp) &
         dt_courant = min(dt_courant, opt%courant*s%h(a)/work%signal_speed(a))
-      if (m%kind /= METRIC_MINKOWSKI) then
+      if (is_curved(m)) then
         ! Resolve the orbit about the hole, as the point-mass criterion does.
         x3 = 0.0_dp
         x3(1:nd) = s%x(1:nd, a)

@@ -19,7 +19,7 @@ from sphbench.problems import family
 from sphbench.schemes import scheme_options
 
 _OPTION_NAMES = set(Options.names()) - {"ndim", "boundary", "lower", "upper", "gravity",
-                                         "potential_centre"}
+                                         "potential_centre", "frame_velocity"}
 
 
 def _is_number(value) -> bool:

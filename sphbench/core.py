@@ -50,7 +50,7 @@ GRADIENTS = {"kernel": 1, "matrix": 2}
 VOLUMES = {"mass": 1, "pressure": 2}
 RECONSTRUCTIONS = {"none": 0, "van-leer": 1}
 PHYSICS = {"newtonian": 1, "special-relativistic": 2, "general-relativistic": 3}
-METRICS = {"minkowski": 0, "schwarzschild": 1, "kerr": 2}
+METRICS = {"minkowski": 0, "schwarzschild": 1, "kerr": 2, "moving-frame": 3}
 SR_DISSIPATIONS = {"pressure": 1, "jump": 2}
 SELF_GRAVITY = {"none": 0, "tree": 1}
 SOFTENINGS = {"kernel": 1, "fixed": 2}
@@ -177,14 +177,16 @@ class Options:
     would be too short to share (0: every thread always).  Changes no result."""
     metric: str = "minkowski"
     """General-relativistic runs: ``minkowski``, ``schwarzschild`` or ``kerr``, in
-    Cartesian Kerr-Schild coordinates with the hole at the origin
-    (``fortran/metric.f90``)."""
+    Cartesian Kerr-Schild coordinates with the hole at the origin, or
+    ``moving-frame``: flat space in coordinates x' = x - V t (``fortran/metric.f90``)."""
     black_hole_mass: float = 1.0
     black_hole_spin: float = 0.0
     """a / M of the Kerr metric, in [-1, 1] (positive: rotating towards +phi)."""
     test_particles: bool = False
     """General-relativistic runs: the particles are dust on geodesics (no pressure,
     no neighbours); S and x are evolved, epsilon = -U_0 follows from them."""
+    frame_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """V of metric = moving-frame (|V| < 1)."""
     accretion_radius: float = 0.0
     """General-relativistic runs: particles whose spheroidal radius falls below this
     leave the run after a step, their totals kept in ``Simulation.absorbed``
@@ -217,9 +219,9 @@ class Options:
             raise SphInputError(1, f"ndim must be 1, 2 or 3, got {self.ndim!r}")
         boundary = [_choice("boundary", b, BOUNDARIES) for b in self.boundary]
         if any(len(v) != 3 for v in (boundary, self.lower, self.upper, self.gravity,
-                                     self.potential_centre)):
-            raise SphInputError(1, "boundary, lower, upper, gravity and potential_centre "
-                                   "need three entries")
+                                     self.potential_centre, self.frame_velocity)):
+            raise SphInputError(1, "boundary, lower, upper, gravity, potential_centre and "
+                                   "frame_velocity need three entries")
         status, message = _api.configure(
             self.ndim,
             _choice("kernel", self.kernel, KERNELS),
@@ -265,6 +267,7 @@ class Options:
             float(self.black_hole_mass),
             float(self.black_hole_spin),
             int(bool(self.test_particles)),
+            np.asarray(self.frame_velocity, dtype=np.float64),
         )
         _raise_for_status(status, message)
         if not (math.isfinite(self.accretion_radius) and self.accretion_radius >= 0.0):
@@ -622,8 +625,8 @@ class Simulation:
         """Remove the particles inside the accretion radius (general relativity),
         adding their totals to ``absorbed`` so that the run's totals still close."""
         p, o = self.particles, self.options
-        inside = metric_values(p.x, o.metric, o.black_hole_mass,
-                               o.black_hole_spin)["radius"] < o.accretion_radius
+        inside = metric_values(p.x, o.metric, o.black_hole_mass, o.black_hole_spin,
+                               o.frame_velocity)["radius"] < o.accretion_radius
         if not inside.any():
             return
         if inside.all():
@@ -793,28 +796,38 @@ def _points(x, name: str = "x") -> np.ndarray:
     return x
 
 
-def metric_values(x, metric: str, mass: float = 1.0, spin: float = 0.0) -> dict[str, np.ndarray]:
+def metric_values(x, metric: str, mass: float = 1.0, spin: float = 0.0,
+                  frame_velocity=(0.0, 0.0, 0.0)) -> dict[str, np.ndarray]:
     """The background metric at points ``x`` (n, 3) (``fortran/metric.f90``):
     ``g`` and ``g_inverse`` (n, 4, 4) with index 0 = t, ``sqrt_minus_g`` (n,),
     ``dg`` (n, 3, 4, 4) = d g_mu_nu / d x^i, and the spheroidal ``radius`` (n,)."""
     x = _points(x)
     n = x.shape[0]
     g, g_inverse, sqrt_minus_g, dg, radius, status, message = _api.gr_metric(
-        _choice("metric", metric, METRICS), float(mass), float(spin), np.asfortranarray(x.T))
+        _choice("metric", metric, METRICS), float(mass), float(spin), _frame(frame_velocity),
+        np.asfortranarray(x.T))
     _raise_for_status(status, message)
     return {"g": np.moveaxis(g, 2, 0), "g_inverse": np.moveaxis(g_inverse, 2, 0),
             "sqrt_minus_g": sqrt_minus_g, "dg": np.transpose(dg, (3, 2, 0, 1)),
             "radius": radius} if n else {}
 
 
+def _frame(frame_velocity) -> np.ndarray:
+    velocity = np.asarray(frame_velocity, dtype=np.float64)
+    if velocity.shape != (3,):
+        raise SphInputError(1, f"frame_velocity needs three entries, got {frame_velocity!r}")
+    return velocity
+
+
 def gr_conserved(x, v, u, density, gamma: float, metric: str, mass: float = 1.0,
-                 spin: float = 0.0):
+                 spin: float = 0.0, frame_velocity=(0.0, 0.0, 0.0)):
     """S_i (n, 3), epsilon and Theta from coordinate velocities v (n, 3), u and N*
     at positions x (``fortran/gr_primitives.f90``)."""
     x, v = _points(x), _points(v, "v")
     n = x.shape[0]
     momentum, energy, theta, status, message = _api.gr_conserved_values(
-        _choice("metric", metric, METRICS), float(mass), float(spin), float(gamma),
+        _choice("metric", metric, METRICS), float(mass), float(spin), _frame(frame_velocity),
+        float(gamma),
         np.asfortranarray(x.T), np.asfortranarray(v.T), _scalar_array(u, n, "u"),
         _scalar_array(density, n, "density"))
     _raise_for_status(status, message, setup=False)
@@ -822,7 +835,7 @@ def gr_conserved(x, v, u, density, gamma: float, metric: str, mass: float = 1.0,
 
 
 def gr_primitives(x, momentum, energy, density, gamma: float, metric: str, mass: float = 1.0,
-                  spin: float = 0.0, pressure_guess=None):
+                  spin: float = 0.0, pressure_guess=None, frame_velocity=(0.0, 0.0, 0.0)):
     """(v, u, P, Theta, iterations) from S_i, epsilon and N* at positions x."""
     x, momentum = _points(x), _points(momentum, "momentum")
     n = x.shape[0]
@@ -832,7 +845,8 @@ def gr_primitives(x, momentum, energy, density, gamma: float, metric: str, mass:
                 else _scalar_array(pressure_guess, n, "pressure_guess"))
     theta = np.ones(n)
     iterations, status, message = _api.gr_primitives(
-        _choice("metric", metric, METRICS), float(mass), float(spin), float(gamma),
+        _choice("metric", metric, METRICS), float(mass), float(spin), _frame(frame_velocity),
+        float(gamma),
         np.asfortranarray(x.T), np.asfortranarray(momentum.T), _scalar_array(energy, n, "energy"),
         _scalar_array(density, n, "density"), v, u, pressure, theta)
     _raise_for_status(status, message, setup=False)

@@ -74,7 +74,7 @@ def external_field(options) -> bool:
     """Whether a field that is not the particles' own acts on them (an external
     potential, or a curved metric), so that linear momentum is not conserved."""
     return (options.external_potential != "none"
-            or (options.general_relativistic and options.metric != "minkowski"))
+            or (options.general_relativistic and options.metric in ("schwarzschild", "kerr")))
 
 
 def gate_results(case: Case, dim: int, metrics: dict, conservation: dict) -> list[dict]:

@@ -245,6 +245,8 @@ def test_circular_orbit_keeps_its_radius_to_second_order():
     (dict(physics="special-relativistic", accretion_radius=1.0), "accretion_radius needs"),
     (dict(accretion_radius=-1.0), "accretion_radius must be >= 0"),
     (dict(metric="wormhole"), "unknown metric"),
+    (dict(metric="kerr", frame_velocity=(0.5, 0.0, 0.0)), "frame_velocity needs metric = moving"),
+    (dict(metric="moving-frame", frame_velocity=(0.8, 0.7, 0.0)), "frame_velocity must have"),
 ])
 def test_bad_gr_options_are_errors_naming_them(change, text):
     settings = dict(ndim=3, physics="general-relativistic")
@@ -270,14 +272,15 @@ def test_bad_test_particles_are_named(edit, text):
         Simulation(particles, options)
 
 
-def _export_plunge(tmp_path, t_end: float, **extra):
+def _export_plunge(tmp_path, t_end: float, case: str = "geodesic_plunge", resolution: int = 100,
+                   **extra):
     from sphbench.cli import main as sphbench_main
     from sphbench.ic_export import namelist_text
-    argv = ["ic", "geodesic_plunge", "--resolution", "100", "--set", f"t_end={t_end}",
+    argv = ["ic", case, "--resolution", str(resolution), "--set", f"t_end={t_end}",
             "--out", str(tmp_path / "ic.h5"), "--namelist", str(tmp_path / "params.nml")]
     assert sphbench_main(argv) == 0
     text = (tmp_path / "params.nml").read_text()
-    assert "physics = 'general-relativistic'" in text and "accretion_radius = 1.0" in text
+    assert "physics = 'general-relativistic'" in text
     lines = "".join(f"  {line}\n" for line in namelist_text(extra).splitlines()[1:-1])
     (tmp_path / "params.nml").write_text(text.replace("\n/\n", "\n" + lines + "/\n"))
     return tmp_path / "params.nml"
@@ -324,3 +327,50 @@ def test_sphcore_runs_the_plunge_as_python_does_and_restarts_bit_for_bit(tmp_pat
     assert_same_state(state(tmp_path / "c_final.hdf5"), state(tmp_path / "ic_final.hdf5"))
     with h5py.File(tmp_path / "c_final.hdf5", "r") as f:
         assert np.array_equal(f["RestartData"].attrs["AbsorbedTotals"], absorbed)
+
+
+def test_moving_frame_energy_is_the_lab_energy_minus_v_times_momentum():
+    """In coordinates x' = x - V t the canonical energy is epsilon' = epsilon - V S_x
+    (p'_0 = p_0 + V p_x), and S_x is the lab's.  The lab frame's static walls do no
+    work, so sum nu epsilon' changes by exactly -V times the change of sum nu S_x
+    (the walls' push): the moving-frame run is the lab's physics to round-off in
+    its totals, however its dissipation differs."""
+    result = run_case(load_case("sr_shock_tube_moving"), 1, resolution=200,
+                      overrides={"t_end": 0.1})
+    sim = result["simulation"]
+    start, end = sim.initial, sim.conserved()
+    change_e = end["energy"] - start["energy"]
+    change_p = end["momentum_x"] - start["momentum_x"]
+    assert abs(change_p) > 0.05   # the walls pushed
+    assert change_e == pytest.approx(-0.5 * change_p, rel=1e-11)
+    assert sim.options.metric == "moving-frame" and sim.options.frame_velocity[0] == 0.5
+
+
+def test_coordinate_speeds_beyond_light_are_refused():
+    """Coordinates moving at -0.5 c give the shocked gas dx'/dt > 1, which the
+    SR-form dissipation cannot take: a clear error, not a collapse."""
+    with pytest.raises(SphError, match="coordinate speed"):
+        run_case(load_case("sr_shock_tube_moving"), 1, resolution=200,
+                 overrides={"frame_velocity": -0.5})
+
+
+def test_sphcore_runs_the_moving_frame_tube_as_python_does(tmp_path):
+    from sphbench.ic_export import set_up
+    from sphbench.snapshot import read_snapshot
+    from test_sphcore import SPHCORE, run_sphcore
+    from test_sphcore_sr import check
+    if SPHCORE is None:
+        pytest.skip("sphcore is not built")
+    params = _export_plunge(tmp_path, 0.1, case="sr_shock_tube_moving", resolution=200,
+                            log_every=0)
+    assert "frame_velocity = 0.5, 0.0, 0.0" in params.read_text()
+    check(run_sphcore(params, threads=2))
+    ic = set_up("sr_shock_tube_moving", None, 200, {"t_end": 0.1})
+    sim = Simulation(ic.particles, ic.options, threads=1)
+    sim.run(0.1)
+    final = read_snapshot(tmp_path / "ic_final.hdf5")
+    assert final["Parameters"]["metric"] == b"moving-frame"
+    for name, values in (("Coordinates", sim.particles.x), ("CanonicalMomentum",
+                                                            sim.particles.momentum),
+                         ("CanonicalEnergy", sim.particles.energy)):
+        assert np.array_equal(final[name], values), name

@@ -113,3 +113,23 @@ def test_horizon_is_where_r_is_null():
 def test_bad_metric_is_an_error(metric, mass, spin, text):
     with pytest.raises(SphInputError, match=text):
         metric_values(POINTS, metric, mass, spin)
+
+
+def test_moving_frame_is_flat_space_in_moving_coordinates():
+    """x' = x - V t: g = Lambda^T eta Lambda with dx = dx' + V dt, its inverse,
+    det g = -1 and no derivatives; a particle at rest in the lab, dx'/dt = -V,
+    has the Lorentz factor 1."""
+    velocity = np.array([0.5, -0.2, 0.1])
+    values = metric_values(POINTS, "moving-frame", frame_velocity=velocity)
+    jacobian = np.eye(4)
+    jacobian[1:, 0] = velocity          # d(t, x)/d(t', x')
+    expected = jacobian.T @ np.diag([-1.0, 1, 1, 1]) @ jacobian
+    for g, g_inverse in zip(values["g"], values["g_inverse"]):
+        assert np.allclose(g, expected, rtol=0, atol=1e-15)
+        assert np.allclose(g @ g_inverse, np.eye(4), rtol=0, atol=1e-15)
+        assert np.linalg.det(g) == pytest.approx(-1.0, abs=1e-14)
+        v = np.concatenate([[1.0], -velocity])
+        assert v @ g @ v == pytest.approx(-1.0, abs=1e-15)
+    assert not values["dg"].any()
+    with pytest.raises(SphInputError, match="frame_velocity"):
+        metric_values(POINTS, "moving-frame", frame_velocity=[1.0, 0.0, 0.0])

@@ -144,7 +144,8 @@ def make_monitor(params: dict):
             initial = {"energy": p.energy.tolist(), "angular_momentum": angular.tolist()}
         else:
             initial = None
-        radius = metric_values(p.x, o.metric, o.black_hole_mass, o.black_hole_spin)["radius"]
+        radius = metric_values(p.x, o.metric, o.black_hole_mass, o.black_hole_spin,
+                               o.frame_velocity)["radius"]
         events = []
         for k, index in enumerate(sim.original_index):
             x, v = p.x[k], p.v[k]

@@ -17,6 +17,12 @@ density n, of v_x and of P over the gas inside the tube.  With a
 perturbation there is no exact solution; the family then compares with a
 converged high-resolution run of the scheme itself (``reference_resolution``),
 stated as such in the case file.
+
+``frame_velocity`` V (general-relativistic core only) runs the same tube in
+coordinates moving with V along x, x' = x - V t (``metric = moving-frame``:
+g_00 = -(1 - V^2), g_0x = V): every coordinate velocity is v - V at the start,
+and the analysis maps the particles back, x = x' + V t, v = v' + V, before
+comparing with the exact solution, which is the lab frame's.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ DEFAULTS = {
     "perturbation": 0.0,
     "wavenumber": 50.0,
     "reference_resolution": 0,
+    "frame_velocity": 0.0,
 }
 #: Parameters that must be > 0, and >= 0 (checked when a case is read).
 POSITIVE = ("wavenumber",)
@@ -84,6 +91,14 @@ def setup(params: dict, options: Options, resolution: int):
     lorentz = np.where(left, _lorentz(v_left), _lorentz(v_right))
     particles.rho[:] = rest * lorentz
     particles.h[:] = options.eta * particles.mass / particles.rho
+    frame = float(params["frame_velocity"])
+    if frame:
+        if not options.general_relativistic:
+            raise ValueError("frame_velocity needs physics = general-relativistic")
+        if not abs(frame) < 1.0:
+            raise ValueError("frame_velocity must satisfy |V| < 1")
+        options = options.with_(metric="moving-frame", frame_velocity=(frame, 0.0, 0.0))
+        particles.v[:, 0] -= frame
     return particles, options
 
 
@@ -118,18 +133,27 @@ def exact_profiles(params: dict, gamma: float, x, t: float) -> dict[str, np.ndar
     return {"n": n, "v": v, "P": p}
 
 
+def _lab_frame(sim: Simulation) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and velocities along x in the frame of the exact solution."""
+    p = sim.particles
+    frame = sim.options.frame_velocity[0] if sim.options.metric == "moving-frame" else 0.0
+    return p.x[:, 0] + frame * sim.time, p.v[:, 0] + frame
+
+
 def _measured(sim: Simulation, mask) -> dict[str, np.ndarray]:
     p = sim.particles
-    lorentz = p.lorentz_factor()[mask]
-    return {"n": p.rho[mask] / lorentz, "v": p.v[mask, 0], "P": p.pressure[mask]}
+    v = _lab_frame(sim)[1][mask]
+    lorentz = 1.0 / np.sqrt((1.0 - v) * (1.0 + v))
+    return {"n": p.rho[mask] / lorentz, "v": v, "P": p.pressure[mask]}
 
 
 def analyze(sim: Simulation, params: dict) -> dict:
     """L1 errors of n, v_x and P over the gas in |x| < 0.5 against the exact
     solution, or with a perturbation against the reference run."""
     p = sim.particles
-    gas = p.gas & (np.abs(p.x[:, 0]) < HALF_LENGTH)
-    x = p.x[gas, 0]
+    x_lab = _lab_frame(sim)[0]
+    gas = p.gas & (np.abs(x_lab) < HALF_LENGTH)
+    x = x_lab[gas]
     measured = _measured(sim, gas)
     volumes = p.mass[gas] / p.rho[gas]
     if float(params["perturbation"]):
@@ -154,11 +178,11 @@ def reference_profiles(params: dict, options: Options, t: float, x) -> dict[str,
         particles, ref_options = setup(params, options, resolution)
         sim = Simulation(particles, ref_options)
         sim.run(t)
-        p = sim.particles
-        gas = p.gas
-        order = np.argsort(p.x[gas, 0])
+        gas = sim.particles.gas
+        x_lab = _lab_frame(sim)[0][gas]
+        order = np.argsort(x_lab)
         measured = _measured(sim, gas)
-        _REFERENCES[key] = (p.x[gas, 0][order], {k: v[order] for k, v in measured.items()})
+        _REFERENCES[key] = (x_lab[order], {k: v[order] for k, v in measured.items()})
     xr, values = _REFERENCES[key]
     return {k: np.interp(x, xr, v) for k, v in values.items()}
 
@@ -166,8 +190,9 @@ def reference_profiles(params: dict, options: Options, t: float, x) -> dict[str,
 def profiles(sim: Simulation, params: dict) -> dict[str, np.ndarray]:
     p = sim.particles
     gas = p.gas
-    order = np.argsort(p.x[gas, 0], kind="stable")
-    x = p.x[gas, 0][order]
+    x_lab = _lab_frame(sim)[0]
+    order = np.argsort(x_lab[gas], kind="stable")
+    x = x_lab[gas][order]
     measured = {k: v[order] for k, v in _measured(sim, gas).items()}
     out = {"x": x, **measured}
     if not float(params["perturbation"]):
