@@ -29,8 +29,10 @@ def pytest_terminal_summary(terminalreporter):
         return
     write = terminalreporter.write_line
     import test_bench_contention
+    import test_bench_gr
     import test_bench_gravity
     test_bench_gravity.summary(write, _RESULTS)
+    test_bench_gr.summary(write, _RESULTS)
     test_bench_contention.summary(write, _RESULTS)
     if not parts and not any(r.get("kind") in ("threads", "size", "process-ceiling")
                              for r in _RESULTS):

@@ -66,6 +66,12 @@ module sph_sr_step
 
   type(sr_workspace_t), save :: work
 
+  !> What local_state needs of the metric at one point.
+  type :: metric_point_t
+    real(dp) :: g_inverse(0:3, 0:3), sqrt_minus_g, dg(0:3, 0:3, 3)
+    logical :: curved
+  end type metric_point_t
+
   !> The implicit kick or drift of the GR step did not converge.
   integer, parameter :: RECOVER_NO_CONVERGENCE_KICK = 101
   !> A gas particle's coordinate speed reached 1 (see recover_range).
@@ -582,6 +588,7 @@ contains
     real(dp), parameter :: tolerance = 4.0_dp*epsilon(1.0_dp)
     real(dp) :: x0(3), x1(3), s_half(3), s_new(3), v0(3), v1(3), x_new(3), force(3)
     real(dp) :: u, pressure, theta, scale
+    type(metric_point_t) :: point
     character(len=120) :: text
 
     status = SPH_OK
@@ -590,7 +597,7 @@ contains
     nd = opt%ndim
     !$omp parallel do default(shared) schedule(static) &
     !$omp private(x0, x1, s_half, s_new, v0, v1, x_new, force, u, pressure, theta, scale, k, &
-    !$omp         failure)
+    !$omp         failure, point)
     do a = 1, s%n
       work%failure(a) = RECOVER_OK
       if (s%frozen(a) /= 0) then
@@ -605,9 +612,10 @@ contains
       s_half(1:nd) = work%s_half(1:nd, a)
       u = work%u_half(a)
       pressure = work%p_half(a)
-      ! The implicit half kick.
+      ! The implicit half kick (at the fixed x_n).
+      call evaluate_point(m, x0, point)
       do k = 1, max_iterations
-        call local_state(opt, m, x0, s_half, work%eps_half(a), work%n_half(a), v0, u, &
+        call local_state(opt, point, s_half, work%eps_half(a), work%n_half(a), v0, u, &
                          pressure, theta, force, failure)
         if (failure /= RECOVER_OK) exit
         s_new = 0.0_dp
@@ -620,14 +628,15 @@ contains
         s_half = s_new
         if (k == max_iterations) failure = RECOVER_NO_CONVERGENCE_KICK
       end do
-      if (failure == RECOVER_OK) call local_state(opt, m, x0, s_half, work%eps_half(a), &
+      if (failure == RECOVER_OK) call local_state(opt, point, s_half, work%eps_half(a), &
                                                   work%n_half(a), v0, u, pressure, theta, &
                                                   force, failure)
       ! The implicit drift, from the explicit guess x_n + dt v(x_n, S_n+1/2).
       x1 = x0 + dt*v0
       do k = 1, max_iterations
         if (failure /= RECOVER_OK) exit
-        call local_state(opt, m, x1, s_half, work%eps_half(a), work%n_half(a), v1, u, &
+        call evaluate_point(m, x1, point)
+        call local_state(opt, point, s_half, work%eps_half(a), work%n_half(a), v1, u, &
                          pressure, theta, force, failure)
         if (failure /= RECOVER_OK) exit
         x_new = x0 + 0.5_dp*dt*(v0 + v1)
@@ -638,7 +647,8 @@ contains
         x1 = x_new
         if (k == max_iterations) failure = RECOVER_NO_CONVERGENCE_KICK
       end do
-      if (failure == RECOVER_OK) call local_state(opt, m, x1, s_half, work%eps_half(a), &
+      if (failure == RECOVER_OK) call evaluate_point(m, x1, point)
+      if (failure == RECOVER_OK) call local_state(opt, point, s_half, work%eps_half(a), &
                                                   work%n_half(a), v1, u, pressure, theta, &
                                                   force, failure)
       work%failure(a) = failure
@@ -664,36 +674,47 @@ contains
     end do
   end subroutine metric_kick_drift
 
+  !> The metric at a point, as local_state needs it (evaluated once per
+  !> position of the fixed-point iterations).
+  pure subroutine evaluate_point(m, x, point)
+    type(metric_t), intent(in) :: m
+    real(dp), intent(in) :: x(3)
+    type(metric_point_t), intent(out) :: point
+    real(dp) :: g(0:3, 0:3)
+    call metric_at(m, x, g, point%g_inverse, point%sqrt_minus_g)
+    point%curved = is_curved(m)
+    point%dg = 0.0_dp
+    if (point%curved) call metric_derivatives(m, x, point%dg)
+  end subroutine evaluate_point
+
   !> Velocity, u, P, Theta and the metric's source term F_g of a particle
-  !> with (S, epsilon, N*) at x (u and P carry the first guess in).
-  pure subroutine local_state(opt, m, x, momentum, energy, density, v, u, pressure, theta, &
+  !> with (S, epsilon, N*) at a point (u and P carry the first guess in).
+  pure subroutine local_state(opt, point, momentum, energy, density, v, u, pressure, theta, &
                               force, failure)
     type(sph_options_t), intent(in) :: opt
-    type(metric_t), intent(in) :: m
-    real(dp), intent(in) :: x(3), momentum(3), energy, density
+    type(metric_point_t), intent(in) :: point
+    real(dp), intent(in) :: momentum(3), energy, density
     real(dp), intent(out) :: v(3), theta, force(3)
     real(dp), intent(inout) :: u, pressure
     integer, intent(out) :: failure
-    real(dp) :: g(0:3, 0:3), g_inverse(0:3, 0:3), dg(0:3, 0:3, 3), sqrt_minus_g, eps, enthalpy
+    real(dp) :: eps, enthalpy
     integer :: used
-    call metric_at(m, x, g, g_inverse, sqrt_minus_g)
     force = 0.0_dp
     v = 0.0_dp
     theta = 1.0_dp
     if (opt%test_particles) then
-      call geodesic_velocity(g_inverse, momentum, v, theta, eps, failure)
+      call geodesic_velocity(point%g_inverse, momentum, v, theta, eps, failure)
       enthalpy = 1.0_dp
       u = 0.0_dp
       pressure = 0.0_dp
     else
-      call gr_recover(g_inverse, sqrt_minus_g, opt%gamma, momentum, energy, density, v, u, &
-                      pressure, theta, failure, used)
+      call gr_recover(point%g_inverse, point%sqrt_minus_g, opt%gamma, momentum, energy, density, &
+                      v, u, pressure, theta, failure, used)
       enthalpy = 1.0_dp + opt%gamma*u
     end if
-    if (failure /= RECOVER_OK .or. .not. is_curved(m)) return
-    call metric_derivatives(m, x, dg)
-    force(1:opt%ndim) = metric_force(g_inverse, sqrt_minus_g, dg, v, theta, enthalpy, pressure, &
-                                     density, opt%ndim)
+    if (failure /= RECOVER_OK .or. .not. point%curved) return
+    force(1:opt%ndim) = metric_force(point%g_inverse, point%sqrt_minus_g, point%dg, v, theta, &
+                                     enthalpy, pressure, density, opt%ndim)
   end subroutine local_state
 
   !> The background of the options (Minkowski unless general-relativistic).
