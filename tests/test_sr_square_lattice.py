@@ -105,3 +105,24 @@ def test_initial_sph_density_is_within_the_lattice_accuracy():
 def test_resolutions_without_a_close_packed_layout_are_refused(resolution, text):
     with pytest.raises(ValueError, match=text):
         sr_square.positions(resolution)
+
+
+def test_triangle_lattices_have_twice_the_number_density_inside():
+    """The triangle (shape = triangle): equilateral lattices whose spacings
+    differ by sqrt(2), so the SPH density away from the edges is 2 inside and
+    1 outside to the lattices' accuracy (the box lattice is stretched by
+    ny = even rows: 1.0 % at 40), and the pressure of the careful contact is
+    uniform."""
+    ic = set_up("sr_triangle", 2, 40)
+    particles, params = ic.particles, ic.parameters
+    shape = "triangle"
+    far_out = ~sr_square._inside(particles.x, 0.0, margin=0.05, shape=shape)
+    far_in = sr_square._inside(particles.x, 0.0, margin=-0.05, shape=shape)
+    assert far_in.sum() > 100 and far_out.sum() > 1000
+    ratio = np.median(particles.rho[far_in]) / np.median(particles.rho[far_out])
+    assert ratio == pytest.approx(2.0, rel=0.02)
+    lorentz = 1.0 / math.sqrt(1.0 - params["velocity"] ** 2)
+    pressure = (params["gamma"] - 1.0) * particles.rho / lorentz * particles.u
+    np.testing.assert_allclose(pressure, params["pressure"], rtol=1e-12)
+    # Nothing overlaps where the lattices meet.
+    assert six_nearest(particles.x)[:, 0].min() > 0.5 * math.sqrt(0.5) / 40   # measured 0.74

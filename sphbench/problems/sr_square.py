@@ -21,10 +21,21 @@ contact is set up carefully: u = P / ((Gamma - 1) n) with n = N / gamma
 from the SPH density of these particles, so that the initial pressure is
 uniform.
 
+``shape = "triangle"``: the seed lecture's own pattern (its "advection through
+periodic box"), a triangle of base [0.25, 0.75] at y = 0.25 and apex (0.5, 0.75),
+whose corners and slanted edges are the harder test.  The box lattice is
+the equilateral one of ``resolution`` points per row with the triangle cut out;
+inside, the equilateral lattice of spacing 1/sqrt(2) of it (twice the number
+density exactly in the bulk), cut to the triangle; each stops a quarter of the
+inner spacing short of the edges, so that no two points nearly coincide where
+the slanted edges cut both.  The contact is still less regular than the
+square's.
+
 Analysis: the exact solution is the pattern translated by v t.  L1 error of
 N (relative to the outside density), the pressure noise std(P)/<P>, and the
 fraction of the dense phase (N > 1.5, by volume) found outside the
-translated square.
+translated pattern (outside by more than half a mean spacing: the edge's
+sharpness).
 """
 
 from __future__ import annotations
@@ -39,16 +50,25 @@ from sphbench.ics.lattice import hexagonal_rows
 from sphbench.metrics import l1_error
 
 DEFAULTS = {"t_end": 1.0001000150020003, "velocity": 0.9999, "pressure": 2.5,
-            "rho_inside": 2.0, "rho_outside": 1.0}
+            "rho_inside": 2.0, "rho_outside": 1.0, "shape": "square"}
+SHAPES = ("square", "triangle")
 #: Parameters that must be > 0 (checked when a case is read).
 POSITIVE = ("pressure", "rho_inside", "rho_outside")
 
 LOW, HIGH = 0.25, 0.75
 
 
-def _inside(x, shift: float, margin: float = 0.0):
+def _inside(x, shift: float, margin: float = 0.0, shape: str = "square"):
+    """Whether the points lie in the pattern translated by `shift` along x
+    (periodic), grown by `margin` on every side."""
     xs = np.column_stack([(x[:, 0] - shift) % 1.0, x[:, 1]])
-    return np.all((xs > LOW - margin) & (xs < HIGH + margin), axis=1)
+    if shape == "square":
+        return np.all((xs > LOW - margin) & (xs < HIGH + margin), axis=1)
+    # Triangle: y > LOW and |x - 1/2| < (HIGH - y) / 2 (slope 2 edges), each
+    # edge moved out by `margin` along its normal (sqrt(5)/2 margin along x).
+    centre = 0.5 * (LOW + HIGH)
+    half_width = 0.5 * (HIGH - xs[:, 1]) + 0.5 * math.sqrt(5.0) * margin
+    return (xs[:, 1] > LOW - margin) & (np.abs(xs[:, 0] - centre) < half_width)
 
 
 #: Largest stretch of either lattice from the equilateral one (row spacing /
@@ -113,6 +133,29 @@ def positions(resolution: int) -> np.ndarray:
     return np.concatenate([outer, inner])
 
 
+def triangle_positions(resolution: int) -> tuple[np.ndarray, int]:
+    """The triangle's particles (see the module's docstring) and the box
+    lattice's point count (which sets the baryon number per particle)."""
+    if resolution < 8 or resolution % 2:
+        raise ValueError("the triangle needs an even resolution >= 8")
+    check_particle_count(1.25 * resolution**2 / _ROW_RATIO)
+    nx = resolution
+    ny = 2 * max(1, round(nx / _ROW_RATIO / 2))   # even: the lattice wraps
+    # Spacing / sqrt(2): twice the number density, equilateral as the box's.
+    spacing = math.sqrt(0.5) / nx
+    # Each lattice stops a quarter of the inner spacing short of the edges, so
+    # that where the slanted edges cut both no two points nearly coincide.
+    gap = 0.25 * spacing
+    outer = hexagonal_rows((0.0, 0.0), (1.0, 1.0), nx, ny)
+    outer = outer[~_inside(outer, 0.0, margin=gap, shape="triangle")]
+    per_row = int(math.ceil(1.0 / spacing))
+    rows = int(math.ceil(1.0 / (_ROW_RATIO * spacing)))
+    inner = hexagonal_rows((0.0, 0.0), (per_row * spacing, rows * _ROW_RATIO * spacing),
+                           per_row, rows)
+    inner = inner[_inside(inner, 0.0, margin=-gap, shape="triangle")]
+    return np.concatenate([outer, inner]), nx * ny
+
+
 def setup(params: dict, options: Options, resolution: int):
     """``resolution`` = particles per row along x outside (a multiple of 4)."""
     if options.ndim != 2:
@@ -121,13 +164,21 @@ def setup(params: dict, options: Options, resolution: int):
         raise ValueError("the lattices give rho_inside = 2 rho_outside")
     if not abs(params["velocity"]) < 1:
         raise ValueError("velocity must satisfy |v| < 1")
-    x = positions(resolution)
-    nx, ny = layout(resolution)["outer"]
+    shape = params["shape"]
+    if shape not in SHAPES:
+        raise ValueError(f"unknown shape {shape!r}; known: {', '.join(SHAPES)}")
+    if shape == "triangle":
+        x, box_points = triangle_positions(resolution)
+    else:
+        x = positions(resolution)
+        nx, ny = layout(resolution)["outer"]
+        box_points = nx * ny
     options = options.with_(physics=relativistic(options),
                             boundary=("periodic", "periodic", "open"),
                             lower=(0.0, 0.0, 0.0), upper=(1.0, 1.0, 1.0))
-    density = np.where(_inside(x, 0.0), params["rho_inside"], params["rho_outside"])
-    mass = params["rho_outside"] / (nx * ny)
+    density = np.where(_inside(x, 0.0, shape=shape), params["rho_inside"],
+                       params["rho_outside"])
+    mass = params["rho_outside"] / box_points
     v = np.zeros_like(x)
     v[:, 0] = params["velocity"]
     lorentz = 1.0 / math.sqrt((1.0 - params["velocity"]) * (1.0 + params["velocity"]))
@@ -146,10 +197,12 @@ def analyze(sim: Simulation, params: dict) -> dict:
     p = sim.particles
     shift = params["velocity"] * sim.time
     volumes = p.mass / p.rho
-    exact = np.where(_inside(p.x, shift), params["rho_inside"], params["rho_outside"])
+    shape = params["shape"]
+    exact = np.where(_inside(p.x, shift, shape=shape), params["rho_inside"],
+                     params["rho_outside"])
     dense = p.rho > 0.5 * (params["rho_inside"] + params["rho_outside"])
     spacing = 1.0 / np.sqrt(p.n)
-    outside = dense & ~_inside(p.x, shift, margin=0.5 * spacing)
+    outside = dense & ~_inside(p.x, shift, margin=0.5 * spacing, shape=shape)
     return {
         "l1_N": l1_error(p.rho, exact, volumes) / params["rho_outside"],
         "pressure_noise": float(np.std(p.pressure) / np.mean(p.pressure)),
