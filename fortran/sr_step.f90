@@ -14,10 +14,10 @@
 !> seed lecture eqs. 226-231; Liptai & Price 2019, MNRAS 485, 819, eqs. 30-33)
 !> is this step with three changes: S_i, epsilon and the primitives are
 !> converted with the metric at each particle's position (sph_gr_primitives),
-!> the half-step velocity of the drift is recovered at the predicted
-!> half-step position (the recovery depends on x), and dS_i/dt gains the
-!> metric's source term (add_metric_source; the metrics are static, so
-!> epsilon has none).  The pair terms are the SR ones with sqrt(-g) P in
+!> dS_i/dt gains the metric's source term (add_metric_source; the metrics are
+!> static, so epsilon has none), and the first kick and the drift, where the
+!> metric enters, are implicit per particle (metric_kick_drift: the
+!> generalised leapfrog, symplectic for geodesics).  The pair terms are the SR ones with sqrt(-g) P in
 !> place of P, and sqrt(-g) = 1 for every metric of sph_metric, so they are
 !> the SR terms unchanged, N being N* = sqrt(-g) Theta n.  The dissipation is
 !> the SR one in the coordinate velocities, which is it exactly in flat space.

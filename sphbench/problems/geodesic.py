@@ -122,9 +122,8 @@ def setup(params: dict, options: Options, resolution: int):
         outer_v = outer_v - kick * np.linalg.norm(outer_v) * outer_x / np.linalg.norm(outer_x)
         x = [np.array([float(params["start"]), 0.0, 0.0]), inner_x, outer_x]
         v = [np.zeros(3), inner_v, outer_v]
-    n = len(x)
+    # Test particles have no neighbours: rho and h only satisfy the state checks.
     particles = Particles.create(np.array(x), np.array(v), mass=1.0, u=0.0, rho=1.0, h=1.0)
-    assert particles.n == n
     return particles, options
 
 
