@@ -73,43 +73,59 @@ def test_flat_recovery_is_the_sr_recovery():
 
 
 #: The SR catalogue's cases at their default resolutions, as the GR core with
-#: the Minkowski metric runs them.
-SR_CASES = ["sr_shock_tube_1", "sr_blast_wave", "sr_wall_shock", "sr_sine_advection"]
+#: the Minkowski metric runs them; the shock tube also with the Cullen & Dehnen
+#: and Price switches (the sine advection has Morris & Monaghan's).
+SR_CASES = {
+    "sr_shock_tube_1": {}, "sr_blast_wave": {}, "sr_wall_shock": {}, "sr_sine_advection": {},
+    "sr_shock_tube_1-switches": {"av_switch": "cullen-dehnen", "cond_switch": "price2008",
+                                 "alpha_min": 0.05},
+}
 
 
-@pytest.mark.parametrize("name", SR_CASES)
+@pytest.mark.parametrize("name", list(SR_CASES))
 def test_minkowski_reproduces_the_sr_core_and_its_gates(name):
     """Same set-up, physics = special- vs general-relativistic: after three steps
-    the canonical momenta agree to a few ulp, at t_end to the level at which
-    the SR core itself moves when every u is changed by one ulp (measured
-    1.9e-13, 1.7e-13, 3.0e-13, 1.3e-12 against 2.4e-13, 1.5e-13, 0, 2.0e-12 of
-    max |S|), in the same number of steps; the GR run passes the case's gates."""
-    case = load_case(name)
+    the canonical momenta agree to a few ulp, and at t_end to round-off as the
+    SR core defines it, its own response to a one-ulp change of every u
+    (measured: GR - SR 1.9e-13, 1.7e-13, 3.0e-13, 1.3e-12 of max |S| against
+    2.4e-13, 1.5e-13, 0, 2.0e-12; with the Cullen & Dehnen and Price switches,
+    whose thresholds turn ulps into 1e-6, 9.1e-7 against 9.1e-7), in the same
+    number of steps; the GR run passes the case's gates."""
+    changes = SR_CASES[name]
+    case = load_case(name.removesuffix("-switches"))
     dim = min(case.dims)
     results = {}
-    for physics in ("special-relativistic", "general-relativistic"):
-        params = case.with_overrides({"physics": physics})
+    for label, physics in (("sr", "special-relativistic"), ("gr", "general-relativistic"),
+                           ("sr-ulp", "special-relativistic")):
+        params = case.with_overrides({"physics": physics, **changes})
         options = case.options(params, dim)
         particles, options, _ = setup_problem(family(case.family), params, options,
                                               case.default_resolution(dim))
         assert options.physics == physics
+        if label == "sr-ulp":
+            particles.u[:] = np.nextafter(particles.u, np.inf)
         sim = Simulation(particles, options)
         for _ in range(3):
             sim.step()
         early = sim.particles.momentum.copy()
         sim.run(params["t_end"])
-        results[physics] = (sim, early, family(case.family).analyze(sim, params))
-    (sr, sr_early, sr_metrics), (gr, gr_early, metrics) = results.values()
+        results[label] = (sim, early, family(case.family).analyze(sim, params))
+    (sr, sr_early, sr_metrics), (gr, gr_early, metrics) = results["sr"], results["gr"]
+    scale = np.abs(sr.particles.momentum).max()
+    sensitivity = max(np.abs(results["sr-ulp"][0].particles.momentum
+                             - sr.particles.momentum).max(), 1e-13 * scale)
     assert gr.steps == sr.steps
     assert np.abs(gr_early - sr_early).max() <= 1e-14 * np.abs(sr_early).max()
-    assert np.abs(gr.particles.momentum - sr.particles.momentum).max() <= \
-        1e-11 * np.abs(sr.particles.momentum).max()
-    assert np.abs(gr.particles.x - sr.particles.x).max() < 1e-12
-    gates = gate_results(case, dim, metrics, {})
-    checked = [g for g in gates if not g["metric"].startswith("conservation_")]
-    assert checked and all(g["passed"] for g in checked), checked
-    for key, value in sr_metrics.items():
-        assert metrics[key] == pytest.approx(value, rel=1e-9), key
+    assert np.abs(gr.particles.momentum - sr.particles.momentum).max() <= 10.0 * sensitivity
+    if changes:   # the switches acted, as they do in SR
+        assert np.ptp(gr.particles.alpha[gr.particles.gas]) > 0.1
+    else:         # the case as catalogued: its gates hold, its metrics are the SR ones
+        assert np.abs(gr.particles.x - sr.particles.x).max() < 1e-12
+        gates = gate_results(case, dim, metrics, {})
+        checked = [g for g in gates if not g["metric"].startswith("conservation_")]
+        assert checked and all(g["passed"] for g in checked), checked
+        for key, value in sr_metrics.items():
+            assert metrics[key] == pytest.approx(value, rel=1e-9), key
 
 
 def _gas_ball(n_side: int = 6, radius: float = 20.0):
