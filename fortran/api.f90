@@ -15,7 +15,8 @@ module api
                             reserve_list, check_search_radius
   use sph_step, only: step_info_t
   use sph_driver, only: driver_configure, driver_options, driver_derivatives, driver_step, &
-                        driver_sr_derivatives, driver_sr_step, driver_part, driver_accrete
+                        driver_sr_derivatives, driver_sr_step, driver_sr_rates, driver_part, &
+                        driver_accrete
   use sph_sr_step, only: sr_recover_all
   use sph_metric, only: metric_t, METRIC_MINKOWSKI, METRIC_MOVING_FRAME, is_curved, metric_at, &
                         metric_derivatives, spheroidal_radius
@@ -34,7 +35,7 @@ module api
   public :: configure, derivatives, step, kernel_values, support_radius
   public :: neighbour_lists, gradient_estimate, copy_array, set_threads, max_threads, &
             step_threads
-  public :: sr_derivatives, sr_step, sr_primitives, gr_metric, gr_primitives, gr_conserved_values
+  public :: sr_derivatives, sr_step, sr_rates, sr_primitives, gr_metric, gr_primitives, gr_conserved_values
   public :: evaluate_part, last_step_seconds, morton_order
   public :: softened_kernel, gravity_field, accrete
 
@@ -322,6 +323,33 @@ contains
     dt_force = info%dt_force
     h_iterations = info%h_iterations
   end subroutine sr_step
+
+  !> The rates and time-step limits of the current relativistic state again
+  !> (S, epsilon kept), e.g. after particles left the run.
+  subroutine sr_rates(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
+                     sound_speed, alpha, alpha_u, divv, potential, frozen, momentum, energy, &
+                     dt_courant, dt_force, h_iterations, status, message)
+    integer(c_int), intent(in) :: ndim, n
+    real(c_double), intent(inout) :: x(ndim, n), v(ndim, n), acc(ndim, n)
+    real(c_double), intent(inout) :: mass(n), u(n), dudt(n), h(n), rho(n), omega(n)
+    real(c_double), intent(inout) :: pressure(n), sound_speed(n), alpha(n), alpha_u(n), divv(n)
+    real(c_double), intent(inout) :: potential(n)
+    integer(c_int), intent(inout) :: frozen(n)
+    real(c_double), intent(inout) :: momentum(ndim, n), energy(n)
+    real(c_double), intent(out) :: dt_courant, dt_force
+    integer(c_int), intent(out) :: h_iterations, status
+    character(len=256), intent(out) :: message
+    type(step_info_t) :: info
+    integer :: stat
+
+    call driver_sr_rates(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
+                        sound_speed, alpha, alpha_u, divv, potential, frozen, momentum, energy, &
+                        info, stat, message)
+    status = stat
+    dt_courant = info%dt_courant
+    dt_force = info%dt_force
+    h_iterations = info%h_iterations
+  end subroutine sr_rates
 
   !> Recovery of the primitives (v, u, P, gamma) from S, eps and N for an
   !> ideal gas of adiabatic index gas_gamma (for tests); `pressure` holds

@@ -8,13 +8,13 @@ module sph_driver
   use sph_step, only: particle_state_t, step_info_t, check_state, evaluate_derivatives, &
                       advance, evaluate_part, accrete_gas
   use sph_point_masses, only: sink_state_t, check_sinks
-  use sph_sr_step, only: sr_initialise, sr_advance
+  use sph_sr_step, only: sr_initialise, sr_advance, sr_rates
   use sph_threads, only: team_t, enter_team, leave_team
   implicit none
   private
 
   public :: driver_configure, driver_options, driver_derivatives, driver_step, driver_part
-  public :: driver_sr_derivatives, driver_sr_step, driver_accrete
+  public :: driver_sr_derivatives, driver_sr_step, driver_sr_rates, driver_accrete
 
   type(sph_options_t), save :: active_options
   logical, save :: configured = .false.
@@ -223,6 +223,34 @@ contains
     call sr_advance(active_options, s, momentum, energy, dt, info, status, message)
     call leave_team(team)
   end subroutine driver_sr_step
+
+  !> The relativistic rates of the current state again (sph_sr_step's sr_rates).
+  subroutine driver_sr_rates(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
+                            sound_speed, alpha, alpha_u, divv, potential, frozen, momentum, energy, &
+                            info, status, message)
+    integer, intent(in) :: ndim, n
+    real(dp), intent(inout), target, contiguous :: x(:, :), v(:, :), acc(:, :)
+    real(dp), intent(inout), target, contiguous :: mass(:), u(:), dudt(:), h(:), rho(:), &
+                                                   omega(:), pressure(:), sound_speed(:), &
+                                                   alpha(:), alpha_u(:), divv(:), &
+                                                   potential(:)
+    integer, intent(inout), target, contiguous :: frozen(:)
+    real(dp), intent(inout) :: momentum(:, :), energy(:)
+    type(step_info_t), intent(out) :: info
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    type(particle_state_t) :: s
+    type(team_t) :: team
+
+    call bind_state(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
+                    sound_speed, alpha, alpha_u, divv, potential, frozen, s, status, message)
+    if (status /= SPH_OK) return
+    call require_something(n, 0, status, message)
+    if (status /= SPH_OK) return
+    call enter_team(active_options, n, team)
+    call sr_rates(active_options, s, momentum, energy, info, status, message)
+    call leave_team(team)
+  end subroutine driver_sr_rates
 
   !> A run needs gas particles or sinks (point masses alone are an N-body run).
   subroutine require_something(n, ns, status, message)

@@ -718,7 +718,7 @@ program sphcore
   use sph_sr_step, only: background_metric
   use sph_metric, only: spheroidal_radius
   use sph_driver, only: driver_configure, driver_derivatives, driver_step, &
-                        driver_sr_derivatives, driver_sr_step, driver_accrete
+                        driver_sr_derivatives, driver_sr_step, driver_sr_rates, driver_accrete
   use sph_io_hdf5, only: snapshot_t, snapshot_params_t, restart_data_t, read_snapshot, &
                          write_snapshot
   use sphcore_setup, only: run_parameters_t, read_parameters, make_options, &
@@ -1175,6 +1175,13 @@ contains
     end do
     keep = pack([(a, a=1, n)], .not. inside)
     call keep_particles(keep)
+    ! The others' rates without them (sph_sr_step's sr_rates; Simulation._absorb).
+    call driver_sr_rates(nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, snap%dudt, &
+                         snap%h, snap%rho, snap%omega, snap%pressure, snap%sound_speed, &
+                         snap%alpha, snap%alpha_u, snap%divv, snap%potential, snap%frozen, &
+                         snap%momentum, snap%energy, info, status, message)
+    if (status /= SPH_OK) call die(EXIT_RUN_FAILED, 'after the accretion at t = '// &
+                                   real_text(time)//': '//message)
   end subroutine absorb_particles
 
   !> Only the particles `keep` (in that order) stay in every per-particle array.

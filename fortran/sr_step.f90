@@ -48,7 +48,7 @@ module sph_sr_step
   implicit none
   private
 
-  public :: sr_initialise, sr_advance, sr_recover_all, background_metric
+  public :: sr_initialise, sr_advance, sr_rates, sr_recover_all, background_metric
 
   type :: sr_workspace_t
     type(cell_grid_t) :: grid
@@ -268,6 +268,38 @@ contains
                            work%laplacian_u)
     call sr_timestep(opt, s, momentum, energy, info%dt_courant, info%dt_force)
   end subroutine sr_advance
+
+  !> The rates and time-step limits of the current state again, S and epsilon
+  !> kept: N and its grad-h factor summed anew (div v from the current v),
+  !> the primitives recovered, the forces evaluated.  After particles leave the
+  !> run (the GR accretion radius) the rates of their former neighbours held
+  !> pair terms with them whose reciprocal half kick will never come; with
+  !> the rates evaluated again the next kick conserves the totals exactly.
+  subroutine sr_rates(opt, s, momentum, energy, info, status, message)
+    type(sph_options_t), intent(in) :: opt
+    type(particle_state_t), intent(inout) :: s
+    real(dp), intent(inout) :: momentum(:, :), energy(:)
+    type(step_info_t), intent(out) :: info
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+
+    info = step_info_t()
+    call check_state(opt, s, status, message)
+    if (status /= SPH_OK) return
+    call ensure_workspace(s%n, opt%ndim, status, message)
+    if (status /= SPH_OK) return
+    if (.not. opt%test_particles) then
+      call density_pass(opt, s, s%v, info, status, message)
+      if (status /= SPH_OK) return
+    end if
+    call recover_range(opt, s, s%x, momentum, energy, s%rho, s%v, s%u, s%pressure, status, &
+                       message)
+    if (status /= SPH_OK) return
+    call primitive_extras(opt, s)
+    call force_pass(opt, s, status, message)
+    if (status /= SPH_OK) return
+    call sr_timestep(opt, s, momentum, energy, info%dt_courant, info%dt_force)
+  end subroutine sr_rates
 
   !> Primitives of every particle from (S, epsilon, N) (for tests and the
   !> API): v, u, P, gamma; the pressures on entry are the first guesses.

@@ -623,7 +623,9 @@ class Simulation:
 
     def _absorb(self) -> None:
         """Remove the particles inside the accretion radius (general relativity),
-        adding their totals to ``absorbed`` so that the run's totals still close."""
+        adding their totals to ``absorbed`` so that the run's totals still close,
+        and evaluate the others' rates again without them (``fortran/sr_step.f90``,
+        sr_rates: the next kick then conserves the totals exactly)."""
         p, o = self.particles, self.options
         inside = metric_values(p.x, o.metric, o.black_hole_mass, o.black_hole_spin,
                                o.frame_velocity)["radius"] < o.accretion_radius
@@ -638,6 +640,7 @@ class Simulation:
         self.absorbed_indices.extend(int(i) for i in self.original_index[inside])
         self.particles = p.without(inside)
         self.original_index = self.original_index[~inside]
+        self.info = self._call(_api.sr_rates)
 
     def _accrete(self) -> None:
         """Accretion onto the sinks right after a step (``fortran/point_masses.f90``):

@@ -390,3 +390,20 @@ def test_sphcore_runs_the_moving_frame_tube_as_python_does(tmp_path):
                                                             sim.particles.momentum),
                          ("CanonicalEnergy", sim.particles.energy)):
         assert np.array_equal(final[name], values), name
+
+
+def test_absorbing_gas_keeps_the_totals_to_round_off():
+    """Gas falling through the accretion radius (the Bondi set-up, 2.7k particles):
+    the rates are evaluated again without the absorbed particles (sr_rates), so
+    sum nu epsilon plus what was absorbed stays the same to round-off (with the
+    stale rates it drifted by 1e-4 in 30 steps)."""
+    from sphbench.problems import bondi
+    case = load_case("bondi")
+    particles, options = bondi.setup(case.parameters, case.options(case.parameters, 3), 9)
+    sim = Simulation(particles, options)
+    for _ in range(30):
+        sim.step()
+    assert len(sim.absorbed_indices) > 50
+    start, end = sim.initial, sim.conserved()
+    assert end["mass"] == pytest.approx(start["mass"], rel=1e-14)
+    assert end["energy"] == pytest.approx(start["energy"], rel=1e-13)

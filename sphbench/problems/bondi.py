@@ -1,0 +1,111 @@
+"""Spherical accretion onto a Schwarzschild black hole (Michel 1972, the
+relativistic Bondi flow), 3D, general-relativistic core in Kerr-Schild
+coordinates; G = c = M = 1.
+
+Setup: the transonic flow of sphbench.exact.michel through the sonic radius
+``sonic_radius`` (density ``sonic_density`` there, adiabatic index from the
+options) in a shell from ``inner_radius`` (inside the horizon, where the
+Kerr-Schild coordinates are regular) to ``outer_radius``: an fcc lattice of
+spacing 1 / ``resolution`` cut to the unit sphere and stretched radially (as
+sphbench.ics.stars does for stars) so that the baryon number inside each
+radius is the flow's, integral 4 pi r^2 N*(r) dr; equal baryon numbers; the
+exact coordinate velocity, N* and u = K n^(Gamma-1) / (Gamma - 1) at each
+particle.  The flow is smooth, so no dissipation (alpha = alpha_u = 0 in the
+case).  Particles inside the ``accretion_radius`` leave the run.
+
+The flow inside the sonic radius is supersonic, so neither the inner edge
+nor the outer one (a free surface whose rarefaction moves in at about the
+sound speed) reaches the measured region [``r_low``, ``r_high``] by t_end:
+there the run should hold the steady solution.
+
+Analysis: L1 of the rest-frame density n = N* / Theta relative to the exact
+one, mean over the particles in [r_low, r_high], and of the radial coordinate
+velocity relative to the exact; the accretion rate, the slope of the
+absorbed baryon number against time over the second half of the run,
+against 4 pi n U r^2.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import cumulative_trapezoid
+
+from sphbench.core import Options, Particles, Simulation, metric_values
+from sphbench.exact.michel import MichelFlow
+from sphbench.ics.stars import lattice_sphere
+
+DEFAULTS = {"t_end": 4.0, "sonic_radius": 8.0, "sonic_density": 1.0, "inner_radius": 1.6,
+            "outer_radius": 12.0, "r_low": 2.5, "r_high": 6.0}
+POSITIVE = ("sonic_radius", "sonic_density", "inner_radius", "outer_radius", "r_low",
+            "r_high")
+
+
+def flow_of(params: dict, options: Options) -> MichelFlow:
+    return MichelFlow(float(params["sonic_radius"]), float(params["sonic_density"]),
+                      options.gamma)
+
+
+def setup(params: dict, options: Options, resolution: int):
+    if options.ndim != 3 or not options.general_relativistic or options.metric != "schwarzschild":
+        raise ValueError("the Bondi flow is 3D, physics = general-relativistic, metric = "
+                         "schwarzschild")
+    if options.black_hole_mass != 1.0 or options.test_particles:
+        raise ValueError("the Bondi flow needs a hole of mass 1 and gas, not test particles")
+    r_in, r_out = float(params["inner_radius"]), float(params["outer_radius"])
+    if not (options.accretion_radius < r_in < params["r_low"] < params["r_high"] < r_out):
+        raise ValueError("need accretion_radius < inner_radius < r_low < r_high < outer_radius")
+    flow = flow_of(params, options)
+    grid = np.geomspace(r_in, r_out, 4001)
+    enclosed = cumulative_trapezoid(4.0 * np.pi * grid**2 * flow.kerr_schild(grid)["N"], grid,
+                                    initial=0.0)
+    x = lattice_sphere(resolution)
+    uniform = np.linalg.norm(x, axis=1)
+    # The stretch map: the fraction of particles inside r is that of the baryons.
+    r = np.interp(uniform**3 * enclosed[-1], enclosed, grid)
+    x = x * (r / uniform)[:, None]
+    exact = flow.kerr_schild(r)
+    v = exact["v_r"][:, None] * x / r[:, None]
+    particles = Particles.create(x, v, mass=enclosed[-1] / len(r), u=exact["u"],
+                                 rho=exact["N"], eta=options.eta)
+    return particles, options
+
+
+def monitor(sim: Simulation, params: dict) -> dict:
+    return {"absorbed": sim.absorbed.get("mass", 0.0)}
+
+
+def _theta(x, v) -> np.ndarray:
+    g = metric_values(x, "schwarzschild")["g"]
+    four = np.concatenate([np.ones((len(x), 1)), v], axis=1)
+    return 1.0 / np.sqrt(-np.einsum("ni,nij,nj->n", four, g, four))
+
+
+def profiles(sim: Simulation, params: dict) -> dict[str, np.ndarray]:
+    p = sim.particles
+    r = np.linalg.norm(p.x, axis=1)
+    order = np.argsort(r, kind="stable")
+    r = r[order]
+    n = (p.rho / _theta(p.x, p.v))[order]
+    v_r = np.einsum("ni,ni->n", p.v, p.x)[order] / r
+    exact = flow_of(params, sim.options).kerr_schild(r)
+    return {"r": r, "n": n, "v_r": v_r, "n_exact": exact["n"], "v_r_exact": exact["v_r"]}
+
+
+def analyze(sim: Simulation, params: dict, history: list[dict] | None = None) -> dict:
+    out = profiles(sim, params)
+    inside = (out["r"] > params["r_low"]) & (out["r"] < params["r_high"])
+    if inside.sum() < 10:
+        raise ValueError("fewer than 10 particles in the measured region")
+    metrics = {
+        "l1_n": float(np.mean(np.abs(out["n"][inside] / out["n_exact"][inside] - 1.0))),
+        "l1_v": float(np.mean(np.abs(out["v_r"][inside] / out["v_r_exact"][inside] - 1.0))),
+    }
+    samples = [(h["t"], h["absorbed"]) for h in history or [] if h["t"] >= 0.5 * sim.time]
+    if len(samples) >= 3 and samples[-1][1] > samples[0][1]:
+        t, absorbed = np.array(samples).T
+        rate = float(np.polyfit(t, absorbed, 1)[0])
+        metrics["accretion_rate_error"] = abs(rate / flow_of(params, sim.options).accretion_rate
+                                              - 1.0)
+    else:
+        raise ValueError("no accretion recorded over the second half of the run")
+    return metrics
