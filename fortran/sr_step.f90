@@ -236,15 +236,7 @@ contains
 
     ! d(div v)/dt of the Cullen & Dehnen switch is differenced across the step.
     work%divv_old(1:s%n) = s%divv(1:s%n)
-    if (.not. opt%test_particles) then
-      call density_pass(opt, s, work%v_half, info, status, message)
-      if (status /= SPH_OK) return
-    end if
-    call recover_range(opt, s, s%x, momentum, energy, s%rho, s%v, s%u, s%pressure, status, &
-                       message)
-    if (status /= SPH_OK) return
-    call primitive_extras(opt, s)
-    call force_pass(opt, s, status, message)
+    call evaluate_rates(opt, s, momentum, energy, work%v_half, info, status, message)
     if (status /= SPH_OK) return
     ! The second kick takes the new hydrodynamic rate (and F_g at x_n+1, S_n+1/2).
     if (general) call split_rates(opt, s)
@@ -288,8 +280,25 @@ contains
     if (status /= SPH_OK) return
     call ensure_workspace(s%n, opt%ndim, status, message)
     if (status /= SPH_OK) return
+    call evaluate_rates(opt, s, momentum, energy, s%v, info, status, message)
+    if (status /= SPH_OK) return
+    call sr_timestep(opt, s, momentum, energy, info%dt_courant, info%dt_force)
+  end subroutine sr_rates
+
+  !> The evaluation at the positions of the state: N and its grad-h factor
+  !> (div v from `velocity`), the primitives from (S, epsilon, N), the rates.
+  subroutine evaluate_rates(opt, s, momentum, energy, velocity, info, status, message)
+    type(sph_options_t), intent(in) :: opt
+    type(particle_state_t), intent(inout) :: s
+    real(dp), intent(inout) :: momentum(:, :), energy(:)
+    real(dp), intent(in), target :: velocity(:, :)   ! may be s%v, which recovery rewrites after use
+    type(step_info_t), intent(inout) :: info
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    status = SPH_OK
+    message = ''
     if (.not. opt%test_particles) then
-      call density_pass(opt, s, s%v, info, status, message)
+      call density_pass(opt, s, velocity, info, status, message)
       if (status /= SPH_OK) return
     end if
     call recover_range(opt, s, s%x, momentum, energy, s%rho, s%v, s%u, s%pressure, status, &
@@ -297,9 +306,7 @@ contains
     if (status /= SPH_OK) return
     call primitive_extras(opt, s)
     call force_pass(opt, s, status, message)
-    if (status /= SPH_OK) return
-    call sr_timestep(opt, s, momentum, energy, info%dt_courant, info%dt_force)
-  end subroutine sr_rates
+  end subroutine evaluate_rates
 
   !> Primitives of every particle from (S, epsilon, N) (for tests and the
   !> API): v, u, P, gamma; the pressures on entry are the first guesses.
