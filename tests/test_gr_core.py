@@ -288,18 +288,10 @@ def test_bad_test_particles_are_named(edit, text):
         Simulation(particles, options)
 
 
-def _export_plunge(tmp_path, t_end: float, case: str = "geodesic_plunge", resolution: int = 100,
-                   **extra):
-    from sphbench.cli import main as sphbench_main
-    from sphbench.ic_export import namelist_text
-    argv = ["ic", case, "--resolution", str(resolution), "--set", f"t_end={t_end}",
-            "--out", str(tmp_path / "ic.h5"), "--namelist", str(tmp_path / "params.nml")]
-    assert sphbench_main(argv) == 0
-    text = (tmp_path / "params.nml").read_text()
-    assert "physics = 'general-relativistic'" in text
-    lines = "".join(f"  {line}\n" for line in namelist_text(extra).splitlines()[1:-1])
-    (tmp_path / "params.nml").write_text(text.replace("\n/\n", "\n" + lines + "/\n"))
-    return tmp_path / "params.nml"
+def _export_gr(tmp_path, t_end: float, case: str = "geodesic_plunge", resolution: int = 100,
+               **extra):
+    from test_sphcore_sr import export
+    return export(tmp_path, case, resolution, t_end, relativity="general-relativistic", **extra)
 
 
 def test_sphcore_runs_the_plunge_as_python_does_and_restarts_bit_for_bit(tmp_path):
@@ -314,7 +306,7 @@ def test_sphcore_runs_the_plunge_as_python_does_and_restarts_bit_for_bit(tmp_pat
     if SPHCORE is None:
         pytest.skip("sphcore is not built")
     interval, t_end = 20.0, 100.0
-    params = _export_plunge(tmp_path, t_end, snapshot_interval=interval, log_every=0)
+    params = _export_gr(tmp_path, t_end, snapshot_interval=interval, log_every=0)
     check(run_sphcore(params, threads=2))
 
     ic = set_up("geodesic_plunge", None, 100, {"t_end": t_end})
@@ -377,8 +369,8 @@ def test_sphcore_runs_the_moving_frame_tube_as_python_does(tmp_path):
     from test_sphcore_sr import check
     if SPHCORE is None:
         pytest.skip("sphcore is not built")
-    params = _export_plunge(tmp_path, 0.1, case="sr_shock_tube_moving", resolution=200,
-                            log_every=0)
+    params = _export_gr(tmp_path, 0.1, case="sr_shock_tube_moving", resolution=200,
+                        log_every=0)
     assert "frame_velocity = 0.5, 0.0, 0.0" in params.read_text()
     check(run_sphcore(params, threads=2))
     ic = set_up("sr_shock_tube_moving", None, 200, {"t_end": 0.1})

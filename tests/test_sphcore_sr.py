@@ -52,15 +52,15 @@ def one_thread():
 
 
 def export(tmp_path: Path, name: str, resolution: int, t_end: float, sets: dict | None = None,
-           **extra) -> Path:
-    """`sphbench ic` of a case (parameters ``sets`` changed); returns its
-    namelist with ``extra`` added."""
+           relativity: str = "special-relativistic", **extra) -> Path:
+    """`sphbench ic` of a case (parameters ``sets`` changed) whose physics is
+    ``relativity``; returns its namelist with ``extra`` added."""
     changes = [f"--set={key}={value}" for key, value in (sets or {}).items()]
     argv = ["ic", name, "--resolution", str(resolution), "--set", f"t_end={t_end}", *changes,
             "--out", str(tmp_path / "ic.h5"), "--namelist", str(tmp_path / "params.nml")]
     assert sphbench_main(argv) == 0
     text = (tmp_path / "params.nml").read_text()
-    assert "physics = 'special-relativistic'" in text
+    assert f"physics = '{relativity}'" in text
     lines = "".join(f"  {line}\n" for line in namelist_text(extra).splitlines()[1:-1])
     (tmp_path / "params.nml").write_text(text.replace("\n/\n", "\n" + lines + "/\n"))
     return tmp_path / "params.nml"
