@@ -8,7 +8,8 @@ options) in a shell from ``inner_radius`` (inside the horizon, where the
 Kerr-Schild coordinates are regular) to ``outer_radius``: an fcc lattice of
 spacing 1 / ``resolution`` cut to the unit sphere and stretched radially (as
 sphbench.ics.stars does for stars) so that the baryon number inside each
-radius is the flow's, integral 4 pi r^2 N*(r) dr; equal baryon numbers; the
+radius is the flow's, integral 4 pi r^2 N*(r) dr; equal baryon numbers, each
+the shell's over (4 pi / 3) resolution^3 (the lattice's volume per particle); the
 exact coordinate velocity, N* and u = K n^(Gamma-1) / (Gamma - 1) at each
 particle.  The flow is smooth, so no dissipation (alpha = alpha_u = 0 in the
 case).  Particles inside the ``accretion_radius`` leave the run.
@@ -55,26 +56,42 @@ def setup(params: dict, options: Options, resolution: int):
     if not (options.accretion_radius < r_in < params["r_low"] < params["r_high"] < r_out):
         raise ValueError("need accretion_radius < inner_radius < r_low < r_high < outer_radius")
     flow = flow_of(params, options)
+    x, baryons_per_particle = stretched_shell(resolution, r_in, r_out,
+                                              lambda radius: flow.kerr_schild(radius)["N"])
+    r = np.linalg.norm(x, axis=1)
+    exact = flow.kerr_schild(r)
+    v = exact["v_r"][:, None] * x / r[:, None]
+    particles = Particles.create(x, v, mass=baryons_per_particle, u=exact["u"],
+                                 rho=exact["N"], eta=options.eta)
+    return particles, options
+
+
+def stretched_shell(resolution: int, r_in: float, r_out: float, computing_density):
+    """Positions and baryon number per particle of the shell [r_in, r_out] whose
+    coordinate baryon density is ``computing_density(r)`` (N*): the fcc unit sphere
+    of spacing 1 / resolution stretched radially so that the fraction of the unit
+    sphere's volume inside r_u is that of the baryons inside r.
+
+    Each lattice particle stands for the volume resolution^-3, so it carries the
+    shell's baryons times resolution^-3 / (4 pi / 3); dividing by the particle
+    count instead would put the cut lattice's surface excess or deficit (a few
+    tenths of a per cent, of either sign and not monotone in the resolution) into
+    every density."""
     grid = np.geomspace(r_in, r_out, 4001)
-    enclosed = cumulative_trapezoid(4.0 * np.pi * grid**2 * flow.kerr_schild(grid)["N"], grid,
+    enclosed = cumulative_trapezoid(4.0 * np.pi * grid**2 * computing_density(grid), grid,
                                     initial=0.0)
     x = lattice_sphere(resolution)
     uniform = np.linalg.norm(x, axis=1)
-    # The stretch map: the fraction of particles inside r is that of the baryons.
     r = np.interp(uniform**3 * enclosed[-1], enclosed, grid)
-    x = x * (r / uniform)[:, None]
-    exact = flow.kerr_schild(r)
-    v = exact["v_r"][:, None] * x / r[:, None]
-    particles = Particles.create(x, v, mass=enclosed[-1] / len(r), u=exact["u"],
-                                 rho=exact["N"], eta=options.eta)
-    return particles, options
+    return x * (r / uniform)[:, None], enclosed[-1] / (4.0 / 3.0 * np.pi * resolution**3)
 
 
 def monitor(sim: Simulation, params: dict) -> dict:
     return {"absorbed": sim.absorbed.get("mass", 0.0)}
 
 
-def _theta(x, v) -> np.ndarray:
+def lorentz_factor(x, v) -> np.ndarray:
+    """Theta = U^t of coordinate velocities v at x (Kerr-Schild Schwarzschild metric)."""
     g = metric_values(x, "schwarzschild")["g"]
     four = np.concatenate([np.ones((len(x), 1)), v], axis=1)
     return 1.0 / np.sqrt(-np.einsum("ni,nij,nj->n", four, g, four))
@@ -85,7 +102,7 @@ def profiles(sim: Simulation, params: dict) -> dict[str, np.ndarray]:
     r = np.linalg.norm(p.x, axis=1)
     order = np.argsort(r, kind="stable")
     r = r[order]
-    n = (p.rho / _theta(p.x, p.v))[order]
+    n = (p.rho / lorentz_factor(p.x, p.v))[order]
     v_r = np.einsum("ni,ni->n", p.v, p.x)[order] / r
     exact = flow_of(params, sim.options).kerr_schild(r)
     return {"r": r, "n": n, "v_r": v_r, "n_exact": exact["n"], "v_r_exact": exact["v_r"]}
