@@ -12,7 +12,8 @@ coordinate density N* = U^t n and velocity dr/dt = -U / U^t differ, with
 U^t = sqrt(1 - 2/r + U^2) / (1 - 2/r) in Schwarzschild coordinates; so the
 lattice is stretched to each code's N* (``bondi.stretched_shell``).  L1 of n is mean |n / n_exact - 1| over the
 particles in the region (PHANTOM's ``dens prim``, sphbench's N* / Theta), the
-same for v_r against each code's coordinate velocity.
+same for v_r against each code's coordinate velocity, for U = -u^r (the same in
+both coordinates) and for the entropy K = P / n^Gamma (constant in the flow).
 
 sphbench runs twice, with the case's settings and with its orbit time-step
 factor doubled (``orbit_factor = 0.04``; the default 0.02 is what limits its
@@ -110,7 +111,8 @@ def run_sphbench(params, options, resolution, exact):
             "updates_per_s": len(particles.x) * sim.steps / wall,
             "l1_n": l1(out["n"][inside], out["n_exact"][inside]),
             "l1_v": l1(out["v_r"][inside], out["v_r_exact"][inside]),
-            "l1_U": l1(inflow, exact.inflow_speed(r[region]))}
+            "l1_U": l1(inflow, exact.inflow_speed(r[region])),
+            "l1_K": bondi.entropy_error(sim, params)}
 
 
 def write_dump(path: Path, params: dict, flow, resolution: int) -> int:
@@ -191,11 +193,14 @@ def run_phantom(executable, params, flow, resolution: int, work: Path, dissipati
     lapse2 = 1.0 - 2.0 / r[inside]
     norm = lapse2 - np.einsum("ni,ni->n", v[inside], v[inside]) - (2.0 / r[inside]) / lapse2 * v_r**2
     inflow = -v_r / np.sqrt(norm)
+    gamma = flow.gamma
+    entropy = (gamma - 1.0) * sdf["u"].to_numpy()[alive][inside] / n ** (gamma - 1.0)
     return {"N": count, "steps": steps, "wall_s": wall,
             "updates_per_s": count * steps / wall,
             "l1_n": l1(n, flow.density(r[inside])),
             "l1_v": l1(v_r, schwarzschild_radial_velocity(flow, r[inside])),
-            "l1_U": l1(inflow, flow.inflow_speed(r[inside]))}
+            "l1_U": l1(inflow, flow.inflow_speed(r[inside])),
+            "l1_K": l1(entropy, flow.polytropic_constant)}
 
 
 def main(argv=None) -> int:
@@ -227,7 +232,8 @@ def main(argv=None) -> int:
                 rows.append({"resolution": resolution, "code": label, **row})
                 print(f"res {resolution:3d} {label:20s} N {row['N']:6d} steps {row['steps']:4d} "
                       f"wall {row['wall_s']:7.2f} s  updates/s/core {row['updates_per_s']:9.3e}  "
-                      f"L1(n) {row['l1_n']:.4e}  L1(v_r) {row['l1_v']:.4e}  L1(U) {row['l1_U']:.4e}",
+                      f"L1(n) {row['l1_n']:.4e}  L1(v_r) {row['l1_v']:.4e}  L1(U) {row['l1_U']:.4e}  "
+                      f"L1(K) {row['l1_K']:.4e}",
                       flush=True)
     if args.out:
         Path(args.out).write_text(json.dumps(rows, indent=1))

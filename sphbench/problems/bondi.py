@@ -20,10 +20,10 @@ sound speed) reaches the measured region [``r_low``, ``r_high``] by t_end:
 there the run should hold the steady solution.
 
 Analysis: L1 of the rest-frame density n = N* / Theta relative to the exact
-one, mean over the particles in [r_low, r_high], and of the radial coordinate
-velocity relative to the exact; the accretion rate, the slope of the
-absorbed baryon number against time over the second half of the run,
-against 4 pi n U r^2.
+one, mean over the particles in [r_low, r_high], of the radial coordinate
+velocity and of the entropy K = P / n^Gamma relative to the exact; the
+accretion rate, the slope of the absorbed baryon number against time over the
+second half of the run, against 4 pi n U r^2.
 """
 
 from __future__ import annotations
@@ -108,6 +108,20 @@ def profiles(sim: Simulation, params: dict) -> dict[str, np.ndarray]:
     return {"r": r, "n": n, "v_r": v_r, "n_exact": exact["n"], "v_r_exact": exact["v_r"]}
 
 
+def entropy_error(sim: Simulation, params: dict) -> float:
+    """Mean |K / K_exact - 1| in the measured region, K = P / n^Gamma = (Gamma - 1) u
+    / n^(Gamma - 1): the flow is isentropic, so any change is the scheme's (with no
+    dissipation, the energy equation's discretisation error)."""
+    p = sim.particles
+    r = np.linalg.norm(p.x, axis=1)
+    inside = (r > params["r_low"]) & (r < params["r_high"])
+    gamma = sim.options.gamma
+    n = p.rho[inside] / lorentz_factor(p.x[inside], p.v[inside])
+    entropy = (gamma - 1.0) * p.u[inside] / n ** (gamma - 1.0)
+    return float(np.mean(np.abs(entropy / flow_of(params, sim.options).polytropic_constant
+                                - 1.0)))
+
+
 def analyze(sim: Simulation, params: dict, history: list[dict] | None = None) -> dict:
     out = profiles(sim, params)
     inside = (out["r"] > params["r_low"]) & (out["r"] < params["r_high"])
@@ -116,6 +130,7 @@ def analyze(sim: Simulation, params: dict, history: list[dict] | None = None) ->
     metrics = {
         "l1_n": float(np.mean(np.abs(out["n"][inside] / out["n_exact"][inside] - 1.0))),
         "l1_v": float(np.mean(np.abs(out["v_r"][inside] / out["v_r_exact"][inside] - 1.0))),
+        "l1_entropy": entropy_error(sim, params),
     }
     samples = [(h["t"], h["absorbed"]) for h in history or [] if h["t"] >= 0.5 * sim.time]
     if len(samples) >= 3 and samples[-1][1] > samples[0][1]:
