@@ -15,9 +15,7 @@ particles in the region (PHANTOM's ``dens prim``, sphbench's N* / Theta), the
 same for v_r against each code's coordinate velocity, for U = -u^r (the same in
 both coordinates) and for the entropy K = P / n^Gamma (constant in the flow).
 
-sphbench runs twice, with the case's settings and with its orbit time-step
-factor doubled (``orbit_factor = 0.04``; the default 0.02 is what limits its
-step here).  PHANTOM runs twice: with its defaults (alpha = 1, alphau = 0.1, constant) and
+PHANTOM runs twice: with its defaults (alpha = 1, alphau = 0.1, constant) and
 with no dissipation (alpha = alphau = 0, as sphbench's case).  Its energy
 check stops a run whose gas leaves through the accretion radius, so the run
 sets its own switch for that, I_WILL_NOT_PUBLISH_CRAP=yes.  The two codes run
@@ -220,10 +218,6 @@ def main(argv=None) -> int:
             flow = Profiles(bondi.flow_of(params, options), params["accretion_radius"],
                             params["outer_radius"])
             runs = {"sphbench": run_sphbench(params, options, resolution, flow)}
-            # The orbit criterion (dt <= orbit_factor sqrt(r^3 / M), default 0.02) sets
-            # sphbench's step here; at twice the factor the errors stay within 4 per cent.
-            looser = case.options({**params, "orbit_factor": 0.04}, 3)
-            runs["sphbench orbit 0.04"] = run_sphbench(params, looser, resolution, flow)
             for label, dissipation in (("PHANTOM defaults", True), ("PHANTOM alpha=0", False)):
                 work = Path(scratch) / f"{resolution}-{dissipation}"
                 runs[label] = run_phantom(args.phantom, params, flow, resolution, work,

@@ -132,7 +132,8 @@ module sph_config
     real(dp) :: softening_length = 0.0_dp            !< h of the fixed softening
     !> Free-fall criterion dt <= free_fall_factor sqrt(1 / (G rho)) (self-gravity).
     real(dp) :: free_fall_factor = 0.1_dp
-    !> Point-mass orbits: dt <= orbit_factor sqrt(r^3 / (G (M_1 + M_2))).
+    !> Point-mass orbits: dt <= orbit_factor sqrt(r^3 / (G (M_1 + M_2))); the
+    !> same about the hole for GR test particles.
     real(dp) :: orbit_factor = 0.02_dp
     integer :: external_potential = POTENTIAL_NONE
     real(dp) :: potential_mass = 1.0_dp              !< M of the external potential

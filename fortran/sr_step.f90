@@ -813,8 +813,11 @@ contains
       if (s%frozen(a) /= 0) cycle
       if (work%signal_speed(a) > 0.0_dp) &
         dt_courant = min(dt_courant, opt%courant*s%h(a)/work%signal_speed(a))
-      if (is_curved(m)) then
-        ! Resolve the orbit about the hole, as the point-mass criterion does.
+      if (is_curved(m) .and. opt%test_particles) then
+        ! Test particles resolve their orbit about the hole, as the point-mass
+        ! criterion does for sinks; gas is held by the Courant and force limits
+        ! below, whose rates include the metric source (a limit on the orbit too
+        ! took 3.6x the steps on the Bondi flow for the same errors).
         x3 = 0.0_dp
         x3(1:nd) = s%x(1:nd, a)
         r = spheroidal_radius(m, x3)

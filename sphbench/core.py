@@ -164,7 +164,8 @@ class Options:
     free_fall_factor: float = 0.1
     """Self-gravity's time step: dt <= free_fall_factor / sqrt(G rho_max)."""
     orbit_factor: float = 0.02
-    """Point masses: dt <= orbit_factor sqrt(r^3 / (G (M_1 + M_2))) for every pair."""
+    """Point masses: dt <= orbit_factor sqrt(r^3 / (G (M_1 + M_2))) for every pair; GR test
+    particles: dt <= orbit_factor sqrt(r^3 / M) about the hole."""
     external_potential: str = "none"
     """``none``, ``point-mass`` (-G M / r) or ``paczynski-wiita`` (-G M / (r - r_s))."""
     potential_mass: float = 1.0

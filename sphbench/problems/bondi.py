@@ -23,7 +23,8 @@ Analysis: L1 of the rest-frame density n = N* / Theta relative to the exact
 one, mean over the particles in [r_low, r_high], of the radial coordinate
 velocity and of the entropy K = P / n^Gamma relative to the exact; the
 accretion rate, the slope of the absorbed baryon number against time over the
-second half of the run, against 4 pi n U r^2.
+second half of the run, and the baryon flux through the measured region at the
+end (sum nu |dr/dt| / (r_high - r_low)), both against 4 pi n U r^2.
 """
 
 from __future__ import annotations
@@ -122,6 +123,18 @@ def entropy_error(sim: Simulation, params: dict) -> float:
                                 - 1.0)))
 
 
+def _baryon_flux(sim: Simulation, params: dict) -> float:
+    """The inward baryon flux through the measured region at the end: with
+    integral 4 pi r^2 N* dr = sum nu over the particles in [r_low, r_high] and
+    N* |dr/dt| = n U in Kerr-Schild coordinates, 4 pi r^2 n U (constant in a
+    steady flow) is sum nu |dr/dt| / (r_high - r_low)."""
+    p = sim.particles
+    r = np.linalg.norm(p.x, axis=1)
+    inside = (r > params["r_low"]) & (r < params["r_high"])
+    inflow = -np.einsum("ni,ni->n", p.v[inside], p.x[inside]) / r[inside]
+    return float(np.sum(p.mass[inside] * inflow) / (params["r_high"] - params["r_low"]))
+
+
 def analyze(sim: Simulation, params: dict, history: list[dict] | None = None) -> dict:
     out = profiles(sim, params)
     inside = (out["r"] > params["r_low"]) & (out["r"] < params["r_high"])
@@ -131,6 +144,8 @@ def analyze(sim: Simulation, params: dict, history: list[dict] | None = None) ->
         "l1_n": float(np.mean(np.abs(out["n"][inside] / out["n_exact"][inside] - 1.0))),
         "l1_v": float(np.mean(np.abs(out["v_r"][inside] / out["v_r_exact"][inside] - 1.0))),
         "l1_entropy": entropy_error(sim, params),
+        "flux_error": abs(_baryon_flux(sim, params)
+                          / flow_of(params, sim.options).accretion_rate - 1.0),
     }
     samples = [(h["t"], h["absorbed"]) for h in history or [] if h["t"] >= 0.5 * sim.time]
     if len(samples) >= 3 and samples[-1][1] > samples[0][1]:
