@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from sphbench.cases import load_case
+from sphbench.codes.phantom import set_input_values
 from sphbench.core import Simulation
 from sphbench.problems import bondi
 
@@ -145,15 +146,6 @@ def write_dump(path: Path, params: dict, flow, resolution: int) -> int:
     return len(r)
 
 
-def set_inputs(text: str, settings: dict) -> str:
-    for key, value in settings.items():
-        text, count = re.subn(rf"^(\s*{key}\s*=\s*)\S+", lambda m, v=value: m.group(1) + v,
-                              text, count=1, flags=re.M)
-        if count != 1:
-            raise SystemExit(f"PHANTOM's input file has no {key!r} line")
-    return text
-
-
 def run_phantom(executable, params, flow, resolution: int, work: Path, dissipation: bool):
     import sarracen
 
@@ -168,7 +160,7 @@ def run_phantom(executable, params, flow, resolution: int, work: Path, dissipati
                 "accradius1_hard": repr(params["accretion_radius"])}
     if not dissipation:
         settings.update({"alpha": "0.0", "alphau": "0.0"})
-    text = set_inputs((work / "bondi.in").read_text(), settings)
+    text = set_input_values((work / "bondi.in").read_text(), settings)
     (work / "bondi.in").write_text(text)
     start = time.perf_counter()
     done = subprocess.run([str(executable), "bondi.in"], cwd=work, env=env,

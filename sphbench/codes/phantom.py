@@ -118,7 +118,12 @@ def _input_file(template: str, t_end: float, hfact: float) -> str:
     settings = {"logfile": f"{PREFIX}01.log", "dumpfile": f"{PREFIX}_00000.tmp",
                 "tmax": repr(float(t_end)), "dtmax": repr(float(t_end)), "nfulldump": "1",
                 "hfact": repr(float(hfact))}
-    text = template
+    return set_input_values(template, settings)
+
+
+def set_input_values(text: str, settings: dict[str, str]) -> str:
+    """PHANTOM's input file ``text`` with each ``key = value`` line's value replaced;
+    a key without its line is an error."""
     for key, value in settings.items():
         text, count = re.subn(rf"^(\s*{key}\s*=\s*)\S+", lambda m, v=value: m.group(1) + v,
                               text, count=1, flags=re.M)
