@@ -10,10 +10,11 @@ PHANTOM's Schwarzschild coordinates and sphbench's Kerr-Schild ones share r,
 and every slice of the steady flow carries the same n(r) and U(r), but the
 coordinate density N* = U^t n and velocity dr/dt = -U / U^t differ, with
 U^t = sqrt(1 - 2/r + U^2) / (1 - 2/r) in Schwarzschild coordinates; so the
-lattice is stretched to each code's N* (``bondi.stretched_shell``).  L1 of n is mean |n / n_exact - 1| over the
-particles in the region (PHANTOM's ``dens prim``, sphbench's N* / Theta), the
-same for v_r against each code's coordinate velocity, for U = -u^r (the same in
-both coordinates) and for the entropy K = P / n^Gamma (constant in the flow).
+lattice is stretched to each code's N* (``bondi.stretched_shell``).  L1 of n
+is mean |n / n_exact - 1| over the particles in the region (PHANTOM's ``dens
+prim``, sphbench's N* / Theta), the same for v_r against each code's coordinate
+velocity, for U = -u^r (the same in both coordinates) and for the entropy
+K = P / n^Gamma (constant in the flow).
 
 PHANTOM runs twice: with its defaults (alpha = 1, alphau = 0.1, constant) and
 with no dissipation (alpha = alphau = 0, as sphbench's case).  Its energy
@@ -91,7 +92,7 @@ def l1(values, exact):
     return float(np.mean(np.abs(values / exact - 1.0)))
 
 
-def run_sphbench(params, options, resolution, exact):
+def run_sphbench(params, options, resolution):
     particles, options = bondi.setup(params, options, resolution)
     start = time.perf_counter()
     sim = Simulation(particles, options, threads=1)
@@ -100,18 +101,13 @@ def run_sphbench(params, options, resolution, exact):
     wall = time.perf_counter() - start
     out = bondi.profiles(sim, params)
     inside = (out["r"] > params["r_low"]) & (out["r"] < params["r_high"])
-    p = sim.particles
-    r = np.linalg.norm(p.x, axis=1)
-    region = (r > params["r_low"]) & (r < params["r_high"])
-    # U = -u^r = -U^t dr/dt with U^t = Theta, the same in both codes' coordinates.
-    inflow = -bondi.lorentz_factor(p.x[region], p.v[region]) \
-        * np.einsum("ni,ni->n", p.v[region], p.x[region]) / r[region]
+    # U = -u^r, the same in both codes' coordinates.
     return {"N": len(particles.x), "steps": sim.steps, "wall_s": wall,
             "updates_per_s": len(particles.x) * sim.steps / wall,
             "l1_n": l1(out["n"][inside], out["n_exact"][inside]),
             "l1_v": l1(out["v_r"][inside], out["v_r_exact"][inside]),
-            "l1_U": l1(inflow, exact.inflow_speed(r[region])),
-            "l1_K": bondi.entropy_error(sim, params)}
+            "l1_U": l1(out["U"][inside], out["U_exact"][inside]),
+            "l1_K": bondi.entropy_error(out, params, bondi.flow_of(params, options))}
 
 
 def write_dump(path: Path, params: dict, flow, resolution: int) -> int:
@@ -181,7 +177,8 @@ def run_phantom(executable, params, flow, resolution: int, work: Path, dissipati
     n = sdf["dens prim"].to_numpy()[alive][inside]
     # U^t in PHANTOM's Cartesian Schwarzschild metric, g_ij = delta_ij + (2/r)/(1 - 2/r) n_i n_j.
     lapse2 = 1.0 - 2.0 / r[inside]
-    norm = lapse2 - np.einsum("ni,ni->n", v[inside], v[inside]) - (2.0 / r[inside]) / lapse2 * v_r**2
+    norm = (lapse2 - np.einsum("ni,ni->n", v[inside], v[inside])
+            - (2.0 / r[inside]) / lapse2 * v_r**2)
     inflow = -v_r / np.sqrt(norm)
     gamma = flow.gamma
     entropy = (gamma - 1.0) * sdf["u"].to_numpy()[alive][inside] / n ** (gamma - 1.0)
@@ -209,7 +206,7 @@ def main(argv=None) -> int:
             options = case.options(params, 3)
             flow = Profiles(bondi.flow_of(params, options), params["accretion_radius"],
                             params["outer_radius"])
-            runs = {"sphbench": run_sphbench(params, options, resolution, flow)}
+            runs = {"sphbench": run_sphbench(params, options, resolution)}
             for label, dissipation in (("PHANTOM defaults", True), ("PHANTOM alpha=0", False)):
                 work = Path(scratch) / f"{resolution}-{dissipation}"
                 runs[label] = run_phantom(args.phantom, params, flow, resolution, work,
@@ -218,7 +215,8 @@ def main(argv=None) -> int:
                 rows.append({"resolution": resolution, "code": label, **row})
                 print(f"res {resolution:3d} {label:20s} N {row['N']:6d} steps {row['steps']:4d} "
                       f"wall {row['wall_s']:7.2f} s  updates/s/core {row['updates_per_s']:9.3e}  "
-                      f"L1(n) {row['l1_n']:.4e}  L1(v_r) {row['l1_v']:.4e}  L1(U) {row['l1_U']:.4e}  "
+                      f"L1(n) {row['l1_n']:.4e}  L1(v_r) {row['l1_v']:.4e}  "
+                      f"L1(U) {row['l1_U']:.4e}  "
                       f"L1(K) {row['l1_K']:.4e}",
                       flush=True)
     if args.out:

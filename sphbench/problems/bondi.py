@@ -103,56 +103,51 @@ def profiles(sim: Simulation, params: dict) -> dict[str, np.ndarray]:
     r = np.linalg.norm(p.x, axis=1)
     order = np.argsort(r, kind="stable")
     r = r[order]
-    n = (p.rho / lorentz_factor(p.x, p.v))[order]
+    theta = lorentz_factor(p.x, p.v)[order]
+    n = p.rho[order] / theta
     v_r = np.einsum("ni,ni->n", p.v, p.x)[order] / r
-    exact = flow_of(params, sim.options).kerr_schild(r)
-    return {"r": r, "n": n, "v_r": v_r, "n_exact": exact["n"], "v_r_exact": exact["v_r"]}
-
-
-def entropy_error(sim: Simulation, params: dict) -> float:
-    """Mean |K / K_exact - 1| in the measured region, K = P / n^Gamma = (Gamma - 1) u
-    / n^(Gamma - 1): the flow is isentropic, so any change is the scheme's (with no
-    dissipation, the energy equation's discretisation error)."""
-    p = sim.particles
-    r = np.linalg.norm(p.x, axis=1)
-    inside = (r > params["r_low"]) & (r < params["r_high"])
     gamma = sim.options.gamma
-    n = p.rho[inside] / lorentz_factor(p.x[inside], p.v[inside])
-    entropy = (gamma - 1.0) * p.u[inside] / n ** (gamma - 1.0)
-    return float(np.mean(np.abs(entropy / flow_of(params, sim.options).polytropic_constant
-                                - 1.0)))
+    exact = flow_of(params, sim.options).kerr_schild(r)
+    return {"r": r, "n": n, "v_r": v_r, "U": -theta * v_r, "mass": p.mass[order],
+            "entropy": (gamma - 1.0) * p.u[order] / n ** (gamma - 1.0),
+            "n_exact": exact["n"], "v_r_exact": exact["v_r"], "U_exact": exact["U"]}
 
 
-def _baryon_flux(sim: Simulation, params: dict) -> float:
+def entropy_error(out: dict, params: dict, flow: MichelFlow) -> float:
+    """Mean |K / K_exact - 1| over the measured region of ``profiles``, K = P /
+    n^Gamma = (Gamma - 1) u / n^(Gamma - 1): the flow is isentropic, so any change
+    is the scheme's (with no dissipation, the energy equation's discretisation error)."""
+    inside = (out["r"] > params["r_low"]) & (out["r"] < params["r_high"])
+    return float(np.mean(np.abs(out["entropy"][inside] / flow.polytropic_constant - 1.0)))
+
+
+def _baryon_flux(out: dict, params: dict) -> float:
     """The inward baryon flux through the measured region at the end: with
     integral 4 pi r^2 N* dr = sum nu over the particles in [r_low, r_high] and
     N* |dr/dt| = n U in Kerr-Schild coordinates, 4 pi r^2 n U (constant in a
     steady flow) is sum nu |dr/dt| / (r_high - r_low)."""
-    p = sim.particles
-    r = np.linalg.norm(p.x, axis=1)
-    inside = (r > params["r_low"]) & (r < params["r_high"])
-    inflow = -np.einsum("ni,ni->n", p.v[inside], p.x[inside]) / r[inside]
-    return float(np.sum(p.mass[inside] * inflow) / (params["r_high"] - params["r_low"]))
+    inside = (out["r"] > params["r_low"]) & (out["r"] < params["r_high"])
+    return float(-np.sum(out["mass"][inside] * out["v_r"][inside])
+                 / (params["r_high"] - params["r_low"]))
 
 
 def analyze(sim: Simulation, params: dict, history: list[dict] | None = None) -> dict:
     out = profiles(sim, params)
+    flow = flow_of(params, sim.options)
     inside = (out["r"] > params["r_low"]) & (out["r"] < params["r_high"])
     if inside.sum() < 10:
         raise ValueError("fewer than 10 particles in the measured region")
     metrics = {
         "l1_n": float(np.mean(np.abs(out["n"][inside] / out["n_exact"][inside] - 1.0))),
         "l1_v": float(np.mean(np.abs(out["v_r"][inside] / out["v_r_exact"][inside] - 1.0))),
-        "l1_entropy": entropy_error(sim, params),
-        "flux_error": abs(_baryon_flux(sim, params)
-                          / flow_of(params, sim.options).accretion_rate - 1.0),
+        "l1_entropy": entropy_error(out, params, flow),
+        "flux_error": abs(_baryon_flux(out, params) / flow.accretion_rate - 1.0),
     }
     samples = [(h["t"], h["absorbed"]) for h in history or [] if h["t"] >= 0.5 * sim.time]
     if len(samples) >= 3 and samples[-1][1] > samples[0][1]:
         t, absorbed = np.array(samples).T
         rate = float(np.polyfit(t, absorbed, 1)[0])
-        metrics["accretion_rate_error"] = abs(rate / flow_of(params, sim.options).accretion_rate
-                                              - 1.0)
+        metrics["accretion_rate_error"] = abs(rate / flow.accretion_rate - 1.0)
     else:
         raise ValueError("no accretion recorded over the second half of the run")
     return metrics
