@@ -17,7 +17,9 @@ velocity, for U = -u^r (the same in both coordinates) and for the entropy
 K = P / n^Gamma (constant in the flow).
 
 PHANTOM runs twice: with its defaults (alpha = 1, alphau = 0.1, constant) and
-with no dissipation (alpha = alphau = 0, as sphbench's case).  Its energy
+with no dissipation (alpha = alphau = 0: PHANTOM's GR viscosity scales its beta
+term by alpha, so none is left; sphbench's case sets alpha, alpha_u and beta to
+0).  Its energy
 check stops a run whose gas leaves through the accretion radius, so the run
 sets its own switch for that, I_WILL_NOT_PUBLISH_CRAP=yes.  The two codes run
 alternately, one thread each (particle-updates per second per core), each

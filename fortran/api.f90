@@ -20,7 +20,7 @@ module api
   use sph_sr_step, only: sr_recover_all
   use sph_metric, only: metric_t, METRIC_MINKOWSKI, METRIC_MOVING_FRAME, is_curved, metric_at, &
                         metric_derivatives, spheroidal_radius
-  use sph_gr_primitives, only: gr_conserved, gr_recover
+  use sph_gr_primitives, only: gr_conserved, gr_recover, gr_recover_entropy
   use sph_sr_primitives, only: RECOVER_OK
   use sph_gradients, only: field_gradient
   use sph_ordering, only: sort_morton => morton_order
@@ -35,7 +35,8 @@ module api
   public :: configure, derivatives, step, kernel_values, support_radius
   public :: neighbour_lists, gradient_estimate, copy_array, set_threads, max_threads, &
             step_threads
-  public :: sr_derivatives, sr_step, sr_rates, sr_primitives, gr_metric, gr_primitives, gr_conserved_values
+  public :: sr_derivatives, sr_step, sr_rates, sr_primitives, gr_metric, gr_primitives, &
+            gr_primitives_at_entropy, gr_conserved_values
   public :: evaluate_part, last_step_seconds, morton_order
   public :: softened_kernel, gravity_field, accrete
 
@@ -325,11 +326,12 @@ contains
   end subroutine sr_step
 
   !> The rates and time-step limits of the current relativistic state again
-  !> (S, epsilon kept), e.g. after particles left the run.
-  subroutine sr_rates(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
+  !> (S kept, and epsilon, or with keep_entropy /= 0 each particle's entropy),
+  !> e.g. after particles left the run; energy_released as sph_sr_step's sr_rates.
+  subroutine sr_rates(keep_entropy, ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
                      sound_speed, alpha, alpha_u, divv, potential, frozen, momentum, energy, &
-                     dt_courant, dt_force, h_iterations, status, message)
-    integer(c_int), intent(in) :: ndim, n
+                     dt_courant, dt_force, h_iterations, energy_released, status, message)
+    integer(c_int), intent(in) :: keep_entropy, ndim, n
     real(c_double), intent(inout) :: x(ndim, n), v(ndim, n), acc(ndim, n)
     real(c_double), intent(inout) :: mass(n), u(n), dudt(n), h(n), rho(n), omega(n)
     real(c_double), intent(inout) :: pressure(n), sound_speed(n), alpha(n), alpha_u(n), divv(n)
@@ -337,14 +339,16 @@ contains
     integer(c_int), intent(inout) :: frozen(n)
     real(c_double), intent(inout) :: momentum(ndim, n), energy(n)
     real(c_double), intent(out) :: dt_courant, dt_force
-    integer(c_int), intent(out) :: h_iterations, status
+    integer(c_int), intent(out) :: h_iterations
+    real(c_double), intent(out) :: energy_released
+    integer(c_int), intent(out) :: status
     character(len=256), intent(out) :: message
     type(step_info_t) :: info
     integer :: stat
 
     call driver_sr_rates(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
                         sound_speed, alpha, alpha_u, divv, potential, frozen, momentum, energy, &
-                        info, stat, message)
+                        keep_entropy /= 0, energy_released, info, stat, message)
     status = stat
     dt_courant = info%dt_courant
     dt_force = info%dt_force
@@ -445,6 +449,38 @@ contains
       end if
     end do
   end subroutine gr_primitives
+
+  !> v, u, P, Theta and epsilon from S_i, the entropy K = P / n^Gamma and N* at
+  !> positions x (for tests; gr_recover_entropy); `theta` holds first guesses.
+  subroutine gr_primitives_at_entropy(metric, mass, spin, frame_velocity, gas_gamma, n, x, &
+                                      momentum, entropy, density, v, u, pressure, theta, &
+                                      energy, status, message)
+    integer(c_int), intent(in) :: metric, n
+    real(c_double), intent(in) :: mass, spin, frame_velocity(3), gas_gamma, x(3, n)
+    real(c_double), intent(in) :: momentum(3, n), entropy(n), density(n)
+    real(c_double), intent(inout) :: v(3, n), u(n), pressure(n), theta(n), energy(n)
+    integer(c_int), intent(out) :: status
+    character(len=256), intent(out) :: message
+    type(metric_t) :: m
+    real(dp) :: g_point(0:3, 0:3), inverse_point(0:3, 0:3), sqrt_g
+    integer :: a, stat, failure
+    character(len=64) :: text
+    call metric_of(metric, mass, spin, frame_velocity, m, stat, message)
+    status = stat
+    if (stat /= SPH_OK) return
+    do a = 1, n
+      call metric_at(m, x(:, a), g_point, inverse_point, sqrt_g)
+      call gr_recover_entropy(inverse_point, sqrt_g, gas_gamma, momentum(:, a), entropy(a), &
+                              density(a), v(:, a), u(a), pressure(a), theta(a), energy(a), &
+                              failure)
+      if (failure /= RECOVER_OK) then
+        write (text, '(a,i0,a,i0)') 'particle ', a, ': recovery failed with code ', failure
+        call set_error(stat, message, SPH_ERR_INPUT, trim(text))
+        status = stat
+        return
+      end if
+    end do
+  end subroutine gr_primitives_at_entropy
 
   !> S_i, epsilon and Theta from v, u and N* at positions x (for tests).
   subroutine gr_conserved_values(metric, mass, spin, frame_velocity, gas_gamma, n, x, v, u, &

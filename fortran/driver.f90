@@ -224,10 +224,11 @@ contains
     call leave_team(team)
   end subroutine driver_sr_step
 
-  !> The relativistic rates of the current state again (sph_sr_step's sr_rates).
+  !> The relativistic rates of the current state again (sph_sr_step's sr_rates;
+  !> keep_entropy and energy_released as there).
   subroutine driver_sr_rates(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
                             sound_speed, alpha, alpha_u, divv, potential, frozen, momentum, energy, &
-                            info, status, message)
+                            keep_entropy, energy_released, info, status, message)
     integer, intent(in) :: ndim, n
     real(dp), intent(inout), target, contiguous :: x(:, :), v(:, :), acc(:, :)
     real(dp), intent(inout), target, contiguous :: mass(:), u(:), dudt(:), h(:), rho(:), &
@@ -236,19 +237,23 @@ contains
                                                    potential(:)
     integer, intent(inout), target, contiguous :: frozen(:)
     real(dp), intent(inout) :: momentum(:, :), energy(:)
+    logical, intent(in) :: keep_entropy
+    real(dp), intent(out) :: energy_released
     type(step_info_t), intent(out) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     type(particle_state_t) :: s
     type(team_t) :: team
 
+    energy_released = 0.0_dp
     call bind_state(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
                     sound_speed, alpha, alpha_u, divv, potential, frozen, s, status, message)
     if (status /= SPH_OK) return
     call require_something(n, 0, status, message)
     if (status /= SPH_OK) return
     call enter_team(active_options, n, team)
-    call sr_rates(active_options, s, momentum, energy, info, status, message)
+    call sr_rates(active_options, s, momentum, energy, keep_entropy, energy_released, info, &
+                  status, message)
     call leave_team(team)
   end subroutine driver_sr_rates
 

@@ -22,6 +22,13 @@
 !>
 !> Test particles (dust: P = 0, w = 1) need no root: U_0 follows from S_i and
 !> the normalisation g^mu_nu U_mu U_nu = -1 (geodesic_velocity).
+!>
+!> Recovery at a given entropy K = P / n^Gamma instead of epsilon
+!> (gr_recover_entropy, for the accretion boundary): for a trial n,
+!> w = 1 + Gamma/(Gamma - 1) K n^(Gamma-1) and U_i = S_i / w, whose normalisation
+!> gives Theta = U^0 as for dust, and n = N* / (sqrt(-g) Theta(n)) is iterated
+!> to its fixed point; the map contracts, with factor
+!> |d ln Theta / d ln n| <= (Gamma - 1)(w - 1)/w < 1.
 module sph_gr_primitives
   use sph_kinds, only: dp
   ! Failure codes shared with the SR recovery (one message table in sph_sr_step).
@@ -31,7 +38,8 @@ module sph_gr_primitives
   implicit none
   private
 
-  public :: gr_conserved, gr_recover, geodesic_velocity, generalised_lorentz
+  public :: gr_conserved, gr_recover, gr_recover_entropy, geodesic_velocity, &
+            generalised_lorentz
 
   !> A velocity that is not timelike in the metric (gr_conserved).
   integer, parameter, public :: RECOVER_SPACELIKE = 5
@@ -135,6 +143,52 @@ contains
       u = 0.0_dp
     end if
   end subroutine gr_recover
+
+  !> Primitives and epsilon of a gas particle from (S_i, K, N*) in the metric
+  !> g^mu_nu, sqrt(-g), K = P / n^Gamma (see the module's notes); `theta`
+  !> holds a first guess of Theta on entry.  On failure the outputs are left
+  !> unchanged.
+  pure subroutine gr_recover_entropy(g_inverse, sqrt_minus_g, gas_gamma, momentum, entropy, &
+                                     density, v, u, pressure, theta, energy, failure)
+    real(dp), intent(in) :: g_inverse(0:3, 0:3), sqrt_minus_g, gas_gamma, momentum(3)
+    real(dp), intent(in) :: entropy, density
+    real(dp), intent(inout) :: v(3), u, pressure, theta, energy
+    integer, intent(out) :: failure
+    real(dp) :: n, n_new, enthalpy, theta_n, v_n(3), dust_energy
+    integer :: step
+
+    if (.not. (all(ieee_is_finite(momentum)) .and. ieee_is_finite(entropy) .and. &
+               ieee_is_finite(density) .and. ieee_is_finite(theta))) then
+      failure = RECOVER_NOT_FINITE
+      return
+    end if
+    if (.not. (density > 0.0_dp .and. entropy >= 0.0_dp .and. theta > 0.0_dp)) then
+      failure = RECOVER_DENSITY
+      return
+    end if
+    n = density/(sqrt_minus_g*theta)
+    failure = RECOVER_NO_CONVERGENCE
+    do step = 1, max_iterations
+      enthalpy = 1.0_dp + gas_gamma/(gas_gamma - 1.0_dp)*entropy*n**(gas_gamma - 1.0_dp)
+      call geodesic_velocity(g_inverse, momentum/enthalpy, v_n, theta_n, dust_energy, failure)
+      if (failure /= RECOVER_OK) return
+      n_new = density/(sqrt_minus_g*theta_n)
+      if (abs(n_new - n) <= pressure_tolerance*n_new) then
+        failure = RECOVER_OK
+        exit
+      end if
+      n = n_new
+      failure = RECOVER_NO_CONVERGENCE
+    end do
+    if (failure /= RECOVER_OK) return
+    ! The state at the converged n (Theta, v and w of its last evaluation).
+    n = n_new
+    v = v_n
+    theta = theta_n
+    pressure = entropy*n**gas_gamma
+    u = pressure/((gas_gamma - 1.0_dp)*n)
+    energy = dot_product(momentum, v) + (1.0_dp + u)/theta   ! eq. 230
+  end subroutine gr_recover_entropy
 
   !> w = sqrt(-g^mu_nu p_mu p_nu) (its square in w2) and Q = g^0_nu p_nu at
   !> pressure pp, p = (-(epsilon + k pp), S), k = sqrt(-g) / N*.

@@ -1144,11 +1144,12 @@ contains
 
   !> The GR accretion boundary after a step (as Simulation._absorb does):
   !> particles whose spheroidal radius is below accretion_radius leave every
-  !> per-particle array, their totals added to `absorbed`.
+  !> per-particle array, their totals added to `absorbed`, with the energy the
+  !> others give up to keep their entropy as their neighbours vanish.
   subroutine absorb_particles()
     integer, allocatable :: keep(:)
     logical, allocatable :: inside(:)
-    real(dp) :: x3(3), s3(3)
+    real(dp) :: x3(3), s3(3), released
     integer :: a
     allocate (inside(n))
     do a = 1, n
@@ -1175,13 +1176,17 @@ contains
     end do
     keep = pack([(a, a=1, n)], .not. inside)
     call keep_particles(keep)
-    ! The others' rates without them (sph_sr_step's sr_rates; Simulation._absorb).
+    ! The others' rates without them, each keeping its entropy; the energy
+    ! that takes from them is the boundary's (sph_sr_step's sr_rates;
+    ! Simulation._absorb).
     call driver_sr_rates(nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, snap%dudt, &
                          snap%h, snap%rho, snap%omega, snap%pressure, snap%sound_speed, &
                          snap%alpha, snap%alpha_u, snap%divv, snap%potential, snap%frozen, &
-                         snap%momentum, snap%energy, info, status, message)
+                         snap%momentum, snap%energy, .not. par%test_particles, released, info, &
+                         status, message)
     if (status /= SPH_OK) call die(EXIT_RUN_FAILED, 'after the accretion at t = '// &
                                    real_text(time)//': '//message)
+    absorbed(2) = absorbed(2) + released
   end subroutine absorb_particles
 
   !> Only the particles `keep` (in that order) stay in every per-particle array.

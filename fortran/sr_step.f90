@@ -43,8 +43,8 @@ module sph_sr_step
                                RECOVER_NOT_FINITE, RECOVER_DENSITY, RECOVER_UNPHYSICAL
   use sph_metric, only: metric_t, is_curved, metric_at, metric_derivatives, &
                         spheroidal_radius
-  use sph_gr_primitives, only: gr_conserved, gr_recover, geodesic_velocity, &
-                               generalised_lorentz, RECOVER_SPACELIKE
+  use sph_gr_primitives, only: gr_conserved, gr_recover, gr_recover_entropy, &
+                               geodesic_velocity, generalised_lorentz, RECOVER_SPACELIKE
   implicit none
   private
 
@@ -61,6 +61,8 @@ module sph_sr_step
     real(dp), allocatable :: kappa(:), matrix(:, :), velocity_gradient(:, :)
     ! For the Cullen & Dehnen and Price switches (sph_step's update_switches).
     real(dp), allocatable :: divv_old(:), laplacian_u(:), sign_ratio(:)
+    ! sr_rates keeping the entropy: K and Theta of the state on entry.
+    real(dp), allocatable :: entropy(:), theta_guess(:)
     integer, allocatable :: failure(:)
   end type sr_workspace_t
 
@@ -261,29 +263,137 @@ contains
     call sr_timestep(opt, s, momentum, energy, info%dt_courant, info%dt_force)
   end subroutine sr_advance
 
-  !> The rates and time-step limits of the current state again, S and epsilon
-  !> kept: N and its grad-h factor summed anew (div v from the current v),
-  !> the primitives recovered, the forces evaluated.  After particles leave the
+  !> The rates and time-step limits of the current state again, S kept:
+  !> N and its grad-h factor summed anew (div v from the current v), the
+  !> primitives recovered, the forces evaluated.  After particles leave the
   !> run (the GR accretion radius) the rates of their former neighbours held
   !> pair terms with them whose reciprocal half kick will never come; with
   !> the rates evaluated again the next kick conserves the totals exactly.
-  subroutine sr_rates(opt, s, momentum, energy, info, status, message)
+  !>
+  !> epsilon is kept too, unless `keep_entropy` (GR gas only): then each
+  !> particle keeps its entropy K = P / n^Gamma across the new summation of N,
+  !> and epsilon follows (gr_recover_entropy).  That is for the accretion
+  !> boundary: a removed neighbour lowers N at once, and with epsilon (so u)
+  !> kept the gas left behind gains entropy without any work done on it; its
+  !> pressure then stays above the adiabatic one and pushes back on the inflow
+  !> (measured: the Bondi inflow 2.5 % slow near the boundary at 7200
+  !> particles).  `energy_released` = sum nu (epsilon_before - epsilon_after),
+  !> summed in particle order, is what the boundary took from the gas left, for
+  !> the caller's count of absorbed totals.
+  subroutine sr_rates(opt, s, momentum, energy, keep_entropy, energy_released, info, status, &
+                      message)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
     real(dp), intent(inout) :: momentum(:, :), energy(:)
+    logical, intent(in) :: keep_entropy
+    real(dp), intent(out) :: energy_released
     type(step_info_t), intent(out) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
 
     info = step_info_t()
+    energy_released = 0.0_dp
+    if (keep_entropy .and. (opt%physics /= PHYSICS_GENERAL_RELATIVISTIC .or. &
+                            opt%test_particles)) then
+      call set_error(status, message, SPH_ERR_INPUT, &
+                     'keeping the entropy across the rates needs general-relativistic gas')
+      return
+    end if
     call check_state(opt, s, status, message)
     if (status /= SPH_OK) return
     call ensure_workspace(s%n, opt%ndim, status, message)
     if (status /= SPH_OK) return
-    call evaluate_rates(opt, s, momentum, energy, s%v, info, status, message)
+    if (.not. opt%test_particles) then
+      if (keep_entropy) call store_entropy(opt, s)
+      call density_pass(opt, s, s%v, info, status, message)
+      if (status /= SPH_OK) return
+      if (keep_entropy) then
+        call energy_at_entropy(opt, s, momentum, energy, energy_released, status, message)
+        if (status /= SPH_OK) return
+      end if
+    end if
+    call rates_at_density(opt, s, momentum, energy, status, message)
     if (status /= SPH_OK) return
     call sr_timestep(opt, s, momentum, energy, info%dt_courant, info%dt_force)
   end subroutine sr_rates
+
+  !> K = (Gamma - 1) u / n^(Gamma - 1) of every moving particle, n = N* / (sqrt(-g) Theta)
+  !> at its x and v, in work%entropy (work%theta_guess keeps Theta).
+  subroutine store_entropy(opt, s)
+    type(sph_options_t), intent(in) :: opt
+    type(particle_state_t), intent(in) :: s
+    type(metric_t) :: m
+    real(dp) :: g(0:3, 0:3), g_inverse(0:3, 0:3), sqrt_minus_g, x3(3), v3(3), n
+    integer :: a, nd
+    nd = opt%ndim
+    m = background_metric(opt)
+    !$omp parallel do default(shared) private(g, g_inverse, sqrt_minus_g, x3, v3, n) &
+    !$omp schedule(static)
+    do a = 1, s%n
+      x3 = 0.0_dp
+      x3(1:nd) = s%x(1:nd, a)
+      v3 = 0.0_dp
+      v3(1:nd) = s%v(1:nd, a)
+      call metric_at(m, x3, g, g_inverse, sqrt_minus_g)
+      work%theta_guess(a) = generalised_lorentz(g, v3)
+      n = s%rho(a)/(sqrt_minus_g*work%theta_guess(a))
+      work%entropy(a) = (opt%gamma - 1.0_dp)*s%u(a)/n**(opt%gamma - 1.0_dp)
+    end do
+    !$omp end parallel do
+  end subroutine store_entropy
+
+  !> epsilon of every moving particle from its S, the stored K and the new N*
+  !> (gr_recover_entropy); released = sum nu (epsilon_old - epsilon_new).
+  subroutine energy_at_entropy(opt, s, momentum, energy, released, status, message)
+    type(sph_options_t), intent(in) :: opt
+    type(particle_state_t), intent(inout) :: s
+    real(dp), intent(in) :: momentum(:, :)
+    real(dp), intent(inout) :: energy(:)
+    real(dp), intent(out) :: released
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    type(metric_t) :: m
+    real(dp) :: g(0:3, 0:3), g_inverse(0:3, 0:3), sqrt_minus_g, x3(3), v3(3), s3(3)
+    real(dp) :: u, pressure, eps
+    integer :: a, nd
+    status = SPH_OK
+    message = ''
+    released = 0.0_dp
+    nd = opt%ndim
+    m = background_metric(opt)
+    !$omp parallel do default(shared) &
+    !$omp private(g, g_inverse, sqrt_minus_g, x3, v3, s3, u, pressure, eps) schedule(static)
+    do a = 1, s%n
+      work%failure(a) = RECOVER_OK
+      work%eps_half(a) = energy(a)
+      if (s%frozen(a) /= 0) cycle
+      x3 = 0.0_dp
+      x3(1:nd) = s%x(1:nd, a)
+      s3 = 0.0_dp
+      s3(1:nd) = momentum(1:nd, a)
+      v3 = 0.0_dp
+      u = s%u(a)
+      pressure = s%pressure(a)
+      eps = energy(a)
+      call metric_at(m, x3, g, g_inverse, sqrt_minus_g)
+      call gr_recover_entropy(g_inverse, sqrt_minus_g, opt%gamma, s3, work%entropy(a), &
+                              s%rho(a), v3, u, pressure, work%theta_guess(a), eps, &
+                              work%failure(a))
+      work%eps_half(a) = eps
+    end do
+    !$omp end parallel do
+    do a = 1, s%n
+      if (work%failure(a) /= RECOVER_OK) then
+        call recovery_error(a, work%failure(a), status, message)
+        return
+      end if
+    end do
+    ! In particle order, so the same bits for any number of threads.
+    do a = 1, s%n
+      released = released + s%mass(a)*(energy(a) - work%eps_half(a))
+      energy(a) = work%eps_half(a)
+    end do
+  end subroutine energy_at_entropy
 
   !> The evaluation at the positions of the state: N and its grad-h factor
   !> (div v from `velocity`), the primitives from (S, epsilon, N), the rates.
@@ -301,12 +411,22 @@ contains
       call density_pass(opt, s, velocity, info, status, message)
       if (status /= SPH_OK) return
     end if
+    call rates_at_density(opt, s, momentum, energy, status, message)
+  end subroutine evaluate_rates
+
+  !> The primitives from (S, epsilon, N) and the rates, N summed already.
+  subroutine rates_at_density(opt, s, momentum, energy, status, message)
+    type(sph_options_t), intent(in) :: opt
+    type(particle_state_t), intent(inout) :: s
+    real(dp), intent(inout) :: momentum(:, :), energy(:)
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
     call recover_range(opt, s, s%x, momentum, energy, s%rho, s%v, s%u, s%pressure, status, &
                        message)
     if (status /= SPH_OK) return
     call primitive_extras(opt, s)
     call force_pass(opt, s, status, message)
-  end subroutine evaluate_rates
+  end subroutine rates_at_density
 
   !> Primitives of every particle from (S, epsilon, N) (for tests and the
   !> API): v, u, P, gamma; the pressures on entry are the first guesses.
@@ -875,7 +995,8 @@ contains
       deallocate (work%s_half, work%v_half, work%hydro_acc, work%metric_end, work%eps_half, work%u_half, work%p_half, &
                   work%n_half, work%lorentz, work%enthalpy, work%signal_speed, work%shear2, &
                   work%kappa, work%matrix, work%velocity_gradient, work%failure, &
-                  work%divv_old, work%laplacian_u, work%sign_ratio)
+                  work%divv_old, work%laplacian_u, work%sign_ratio, work%entropy, &
+                  work%theta_guess)
     end if
     allocate (work%s_half(ndim, n), work%v_half(ndim, n), work%hydro_acc(ndim, n), &
               work%metric_end(ndim, n), work%eps_half(n), work%u_half(n), &
@@ -883,7 +1004,7 @@ contains
               work%signal_speed(n), work%shear2(n), work%kappa(n), &
               work%matrix(ndim*ndim, n), work%velocity_gradient(ndim*ndim, n), &
               work%failure(n), work%divv_old(n), work%laplacian_u(n), work%sign_ratio(n), &
-              stat=alloc_stat)
+              work%entropy(n), work%theta_guess(n), stat=alloc_stat)
     if (alloc_stat /= 0) then
       call set_error(status, message, SPH_ERR_MEMORY, 'cannot allocate the SR step workspace')
       return

@@ -625,7 +625,9 @@ class Simulation:
     def _absorb(self) -> None:
         """Remove the particles inside the accretion radius (general relativity),
         adding their totals to ``absorbed`` so that the run's totals still close,
-        and evaluate the others' rates again without them (``fortran/sr_step.f90``,
+        and evaluate the others' rates again without them, each gas particle keeping
+        its entropy K = P / n^Gamma while its N* falls with the lost neighbours; the
+        energy that takes from them counts as absorbed too (``fortran/sr_step.f90``,
         sr_rates: the next kick then conserves the totals exactly)."""
         p, o = self.particles, self.options
         inside = metric_values(p.x, o.metric, o.black_hole_mass, o.black_hole_spin,
@@ -641,7 +643,14 @@ class Simulation:
         self.absorbed_indices.extend(int(i) for i in self.original_index[inside])
         self.particles = p.without(inside)
         self.original_index = self.original_index[~inside]
-        self.info = self._call(_api.sr_rates)
+        views = self.particles.relativistic_views()
+        with _core_lock:
+            self._ensure_active()
+            dt_courant, dt_force, iterations, released, status, message = _api.sr_rates(
+                0 if o.test_particles else 1, *views)
+        _raise_for_status(status, message)
+        self.absorbed["energy"] += float(released)
+        self.info = StepInfo(dt_courant, dt_force, iterations)
 
     def _accrete(self) -> None:
         """Accretion onto the sinks right after a step (``fortran/point_masses.f90``):
@@ -855,6 +864,27 @@ def gr_primitives(x, momentum, energy, density, gamma: float, metric: str, mass:
         _scalar_array(density, n, "density"), v, u, pressure, theta)
     _raise_for_status(status, message, setup=False)
     return np.ascontiguousarray(v.T), u, pressure, theta, iterations
+
+
+def gr_primitives_at_entropy(x, momentum, entropy, density, gamma: float, metric: str,
+                             mass: float = 1.0, spin: float = 0.0, theta_guess=None,
+                             frame_velocity=(0.0, 0.0, 0.0)):
+    """(v, u, P, Theta, epsilon) from S_i, the entropy K = P / n^Gamma and N* at
+    positions x (``fortran/gr_primitives.f90``, gr_recover_entropy: the state the
+    accretion boundary gives the gas it leaves behind)."""
+    x, momentum = _points(x), _points(momentum, "momentum")
+    n = x.shape[0]
+    v = np.zeros((3, n), order="F")
+    u, pressure, energy = np.zeros(n), np.zeros(n), np.zeros(n)
+    theta = (np.ones(n) if theta_guess is None
+             else _scalar_array(theta_guess, n, "theta_guess"))
+    status, message = _api.gr_primitives_at_entropy(
+        _choice("metric", metric, METRICS), float(mass), float(spin), _frame(frame_velocity),
+        float(gamma), np.asfortranarray(x.T), np.asfortranarray(momentum.T),
+        _scalar_array(entropy, n, "entropy"), _scalar_array(density, n, "density"), v, u,
+        pressure, theta, energy)
+    _raise_for_status(status, message, setup=False)
+    return np.ascontiguousarray(v.T), u, pressure, theta, energy
 
 
 def kernel_values(kernel: str, ndim: int, r, h: float):

@@ -15,7 +15,8 @@ import pytest
 
 from sphbench.cases import load_case
 from sphbench.core import (Options, Particles, SphError, SphInputError, Simulation, gr_conserved,
-                           gr_primitives, sr_primitives)
+                           gr_primitives, gr_primitives_at_entropy, metric_values,
+                           sr_primitives)
 from sphbench.problems import geodesic, family
 from sphbench.runner import gate_results, run_case, setup_problem
 
@@ -54,6 +55,23 @@ def test_recovery_inverts_the_conversion(metric, spin):
     np.testing.assert_allclose(theta_back, theta, rtol=1e-10)
     np.testing.assert_allclose(pressure, (GAMMA - 1.0) * density / theta * u, rtol=1e-8)
     assert iterations.max() < 60
+
+
+@pytest.mark.parametrize("metric,spin", [("schwarzschild", 0.0), ("kerr", 0.9), ("kerr", -0.99)])
+def test_recovery_at_the_entropy_inverts_the_conversion(metric, spin):
+    """gr_recover_entropy (the state the accretion boundary leaves): from S_i,
+    K = P / n^Gamma and N* of the conversion, from a first guess Theta = 1, back
+    to v, u, Theta and epsilon on 200 random hot and fast states."""
+    x, v, u, density = _random_states(4, 200, metric, spin)
+    momentum, energy, theta = gr_conserved(x, v, u, density, GAMMA, metric, 1.0, spin)
+    entropy = (GAMMA - 1.0) * u / (density / theta) ** (GAMMA - 1.0)
+    v_back, u_back, pressure, theta_back, energy_back = gr_primitives_at_entropy(
+        x, momentum, entropy, density, GAMMA, metric, 1.0, spin)
+    np.testing.assert_allclose(v_back, v, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(u_back, u, rtol=1e-12)
+    np.testing.assert_allclose(theta_back, theta, rtol=1e-13)
+    np.testing.assert_allclose(energy_back, energy, rtol=1e-13)
+    np.testing.assert_allclose(pressure, entropy * (density / theta) ** GAMMA, rtol=1e-12)
 
 
 def test_flat_recovery_is_the_sr_recovery():
@@ -399,3 +417,43 @@ def test_absorbing_gas_keeps_the_totals_to_round_off():
     start, end = sim.initial, sim.conserved()
     assert end["mass"] == pytest.approx(start["mass"], rel=1e-14)
     assert end["energy"] == pytest.approx(start["energy"], rel=1e-13)
+
+
+def test_absorption_keeps_the_entropy_of_the_gas_left():
+    """The accretion boundary: the gas left behind keeps its entropy K = P / n^Gamma
+    while its N* falls with the lost neighbours (with u kept instead it gained
+    entropy, most at the inner edge), S is unchanged, and the energy that takes
+    from it is counted as absorbed, so the totals still close."""
+    from sphbench.problems import bondi
+    case = load_case("bondi")
+    particles, options = bondi.setup(case.parameters, case.options(case.parameters, 3), 9)
+    sim = Simulation(particles, options)
+    for _ in range(3):
+        sim.step()
+    # One more step with the boundary held back, to look at it alone.
+    absorb, sim._absorb = sim._absorb, lambda: None
+    sim.step()
+    before = sim.particles
+    radius = metric_values(before.x, "schwarzschild")["radius"]
+    left = radius >= options.accretion_radius
+
+    def entropy(q):
+        n = q.rho / bondi.lorentz_factor(q.x, q.v)
+        return (GAMMA_BONDI - 1.0) * q.u / n ** (GAMMA_BONDI - 1.0)
+
+    GAMMA_BONDI = options.gamma
+    k_before, n_before = entropy(before)[left], before.rho[left].copy()
+    momentum_before, energy_before = before.momentum[left].copy(), before.energy[left].copy()
+    absorbed_energy = sim.absorbed.get("energy", 0.0)
+    removed_energy = float(np.sum(before.mass[~left] * before.energy[~left]))
+    assert (~left).sum() >= 10
+    absorb()
+    after = sim.particles
+    changed = np.abs(after.rho / n_before - 1.0) > 1e-3
+    assert changed.sum() >= 10                      # neighbours of the removed ones
+    np.testing.assert_allclose(entropy(after), k_before, rtol=1e-11)
+    assert np.array_equal(after.momentum, momentum_before)
+    released = float(np.sum(after.mass * (energy_before - after.energy)))
+    assert released > 0.0                           # the thinned gas cooled adiabatically
+    assert sim.absorbed["energy"] - absorbed_energy == pytest.approx(removed_energy + released,
+                                                                     rel=1e-12)
