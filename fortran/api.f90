@@ -55,14 +55,14 @@ contains
                        gravitational_constant, opening_angle, softening, softening_length, &
                        free_fall_factor, orbit_factor, external_potential, potential_mass, &
                        potential_centre, schwarzschild_radius, pairs_per_thread, metric, &
-                       black_hole_mass, black_hole_spin, test_particles, frame_velocity, status, &
-                       message)
+                       black_hole_mass, black_hole_spin, test_particles, frame_velocity, &
+                       energy_variable, status, message)
     integer(c_int), intent(in) :: ndim, kernel, h_max_iterations, formulation, physics
     integer(c_int), intent(in) :: self_gravity, softening, external_potential
     real(c_double), intent(in) :: gravitational_constant, opening_angle, softening_length
     real(c_double), intent(in) :: free_fall_factor, orbit_factor, potential_mass
     real(c_double), intent(in) :: potential_centre(3), schwarzschild_radius, pairs_per_thread
-    integer(c_int), intent(in) :: metric, test_particles
+    integer(c_int), intent(in) :: metric, test_particles, energy_variable
     real(c_double), intent(in) :: black_hole_mass, black_hole_spin, frame_velocity(3)
     integer(c_int), intent(in) :: sr_dissipation, cond_signal
     integer(c_int), intent(in) :: av_switch, cond_switch, gradient, volume, reconstruction
@@ -103,6 +103,7 @@ contains
     opt%reconstruction = reconstruction
     opt%physics = physics
     opt%sr_dissipation = sr_dissipation
+    opt%energy_variable = energy_variable
     opt%cond_signal = cond_signal
     opt%self_gravity = self_gravity
     opt%gravitational_constant = gravitational_constant

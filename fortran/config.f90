@@ -64,6 +64,15 @@ module sph_config
   !> in the momentum and the energy equation, kernel-averaged gradients:
   integer, parameter, public :: SR_DISSIPATION_JUMP = 2
 
+  !> Thermal variable of general-relativistic gas (sph_sr_step).
+  !> The canonical energy epsilon: sum nu epsilon conserved to round-off.
+  integer, parameter, public :: ENERGY_VARIABLE_ENERGY = 1
+  !> The entropy K = P / n^Gamma (as PHANTOM's GR, Liptai & Price 2019), changed
+  !> only by dissipation: every S_i with K >= 0 is a state, so cold gas on
+  !> orbits is not limited by the recoverability of u; energy conserved to
+  !> the integrator's error only.
+  integer, parameter, public :: ENERGY_VARIABLE_ENTROPY = 2
+
   !> Velocities in the viscous terms.
   integer, parameter, public :: RECONSTRUCTION_NONE = 0      !< particle velocities
   integer, parameter, public :: RECONSTRUCTION_VAN_LEER = 1  !< limited, to the pair midpoint
@@ -124,6 +133,7 @@ module sph_config
     integer :: reconstruction = RECONSTRUCTION_NONE
     integer :: physics = PHYSICS_NEWTONIAN
     integer :: sr_dissipation = SR_DISSIPATION_PRESSURE
+    integer :: energy_variable = ENERGY_VARIABLE_ENERGY
     ! Gravity beyond the uniform `gravity` above.
     integer :: self_gravity = SELF_GRAVITY_NONE
     real(dp) :: gravitational_constant = 1.0_dp      !< G
@@ -245,6 +255,16 @@ contains
              opt%sr_dissipation /= SR_DISSIPATION_PRESSURE) then
       call set_error(status, message, SPH_ERR_INPUT, &
                      'sr_dissipation = jump needs relativistic physics')
+    else if (opt%energy_variable /= ENERGY_VARIABLE_ENERGY .and. &
+             opt%energy_variable /= ENERGY_VARIABLE_ENTROPY) then
+      call set_error(status, message, SPH_ERR_INPUT, 'unknown energy_variable id')
+    else if (opt%energy_variable == ENERGY_VARIABLE_ENTROPY .and. &
+             opt%physics /= PHYSICS_GENERAL_RELATIVISTIC) then
+      call set_error(status, message, SPH_ERR_INPUT, &
+                     'energy_variable = entropy needs physics = general-relativistic')
+    else if (opt%energy_variable == ENERGY_VARIABLE_ENTROPY .and. opt%test_particles) then
+      call set_error(status, message, SPH_ERR_INPUT, &
+                     'energy_variable = entropy is for gas (test particles are dust)')
     else if (opt%physics /= PHYSICS_NEWTONIAN .and. &
              opt%cond_signal /= COND_SIGNAL_PRICE) then
       call set_error(status, message, SPH_ERR_INPUT, &

@@ -40,6 +40,7 @@ module sphcore_setup
                         RECONSTRUCTION_NONE, RECONSTRUCTION_VAN_LEER, PHYSICS_NEWTONIAN, &
                         PHYSICS_SPECIAL_RELATIVISTIC, PHYSICS_GENERAL_RELATIVISTIC, &
                         SR_DISSIPATION_PRESSURE, SR_DISSIPATION_JUMP, &
+                        ENERGY_VARIABLE_ENERGY, ENERGY_VARIABLE_ENTROPY, &
                         SELF_GRAVITY_NONE, SELF_GRAVITY_TREE, SOFTENING_KERNEL, SOFTENING_FIXED, &
                         POTENTIAL_NONE, POTENTIAL_POINT_MASS, POTENTIAL_PACZYNSKI_WIITA
   use sph_metric, only: METRIC_MINKOWSKI, METRIC_SCHWARZSCHILD, METRIC_KERR, METRIC_MOVING_FRAME
@@ -85,6 +86,7 @@ module sphcore_setup
     !> 'newtonian' (sph_step) or 'special-relativistic' (sph_sr_step).
     character(len=NAME_LEN) :: physics = 'newtonian'
     character(len=NAME_LEN) :: sr_dissipation = 'pressure'
+    character(len=NAME_LEN) :: energy_variable = 'energy'      !< GR gas: 'energy' or 'entropy'
     ! Gravity (sph_gravity_tree, sph_point_masses); sinks come from PartType5.
     character(len=NAME_LEN) :: self_gravity = 'none'           !< 'none' or 'tree'
     real(dp) :: gravitational_constant = 1.0_dp
@@ -139,6 +141,7 @@ contains
     integer :: ndim, h_max_iterations, max_steps, log_every, snapshot_every_steps, reorder_every
     character(len=NAME_LEN) :: kernel, formulation, av_switch, cond_switch, boundary(3)
     character(len=NAME_LEN) :: gradient, volume, reconstruction, physics, sr_dissipation
+    character(len=NAME_LEN) :: energy_variable
     character(len=NAME_LEN) :: cond_signal, self_gravity, softening, external_potential
     real(dp) :: gravitational_constant, opening_angle, softening_length, free_fall_factor
     real(dp) :: orbit_factor, potential_mass, potential_centre(3), schwarzschild_radius
@@ -158,7 +161,8 @@ contains
       sr_dissipation, cond_signal, self_gravity, gravitational_constant, opening_angle, &
       softening, softening_length, free_fall_factor, orbit_factor, external_potential, &
       potential_mass, potential_centre, schwarzschild_radius, pairs_per_thread, metric, &
-      black_hole_mass, black_hole_spin, test_particles, accretion_radius, frame_velocity
+      black_hole_mass, black_hole_spin, test_particles, accretion_radius, frame_velocity, &
+      energy_variable
     character(len=512) :: iomsg
     integer :: unit, ios
 
@@ -195,6 +199,7 @@ contains
     reconstruction = p%reconstruction
     physics = p%physics
     sr_dissipation = p%sr_dissipation
+    energy_variable = p%energy_variable
     cond_signal = p%cond_signal
     self_gravity = p%self_gravity
     gravitational_constant = p%gravitational_constant
@@ -271,6 +276,7 @@ contains
     p%reconstruction = adjustl(reconstruction)
     p%physics = adjustl(physics)
     p%sr_dissipation = adjustl(sr_dissipation)
+    p%energy_variable = adjustl(energy_variable)
     p%cond_signal = adjustl(cond_signal)
     p%self_gravity = adjustl(self_gravity)
     p%gravitational_constant = gravitational_constant
@@ -398,7 +404,7 @@ contains
 
     logical function is_key(name)
       character(len=*), intent(in) :: name
-      character(len=24), parameter :: keys(58) = [character(len=24) :: &
+      character(len=24), parameter :: keys(59) = [character(len=24) :: &
         'ic_file', 'output_file', 't_end', 'ndim', 'kernel', 'eta', 'h_tolerance', &
         'h_max_iterations', 'gamma', 'formulation', 'alpha', 'alpha_min', 'alpha_max', &
         'beta', 'av_switch', 'av_decay', 'alpha_u', 'cond_switch', 'courant', &
@@ -410,7 +416,7 @@ contains
         'softening_length', 'free_fall_factor', 'orbit_factor', 'external_potential', &
         'potential_mass', 'potential_centre', 'schwarzschild_radius', 'pairs_per_thread', &
         'metric', 'black_hole_mass', 'black_hole_spin', 'test_particles', 'accretion_radius', &
-        'frame_velocity']
+        'frame_velocity', 'energy_variable']
       is_key = len_trim(name) > 0 .and. any(keys == name)
     end function is_key
 
@@ -503,6 +509,9 @@ contains
                 o%physics)
     call choose('sr_dissipation', p%sr_dissipation, [character(len=24) :: 'pressure', 'jump'], &
                 [SR_DISSIPATION_PRESSURE, SR_DISSIPATION_JUMP], o%sr_dissipation)
+    call choose('energy_variable', p%energy_variable, [character(len=24) :: 'energy', &
+                                                       'entropy'], &
+                [ENERGY_VARIABLE_ENERGY, ENERGY_VARIABLE_ENTROPY], o%energy_variable)
     call choose('cond_signal', p%cond_signal, [character(len=24) :: 'price2008', 'linear', &
                                                'velocity'], &
                 [COND_SIGNAL_PRICE, COND_SIGNAL_LINEAR, COND_SIGNAL_VELOCITY], o%cond_signal)
@@ -598,6 +607,7 @@ contains
     call param_add(list, 'reconstruction', p%reconstruction)
     call param_add(list, 'physics', p%physics)
     call param_add(list, 'sr_dissipation', p%sr_dissipation)
+    call param_add(list, 'energy_variable', p%energy_variable)
     call param_add(list, 'cond_signal', p%cond_signal)
     call param_add(list, 'self_gravity', p%self_gravity)
     call param_add(list, 'gravitational_constant', p%gravitational_constant)
@@ -658,7 +668,8 @@ contains
       real_text(p%schwarzschild_radius)//';metric='//trim(p%metric)//';black_hole_mass='// &
       real_text(p%black_hole_mass)//';black_hole_spin='//real_text(p%black_hole_spin)// &
       ';test_particles='//merge('T', 'F', p%test_particles)//';accretion_radius='// &
-      real_text(p%accretion_radius)//';frame_velocity='//reals_text(p%frame_velocity)
+      real_text(p%accretion_radius)//';frame_velocity='//reals_text(p%frame_velocity)// &
+      ';energy_variable='//trim(p%energy_variable)
   contains
     function real_text(x) result(s)
       real(dp), intent(in) :: x
@@ -1087,7 +1098,7 @@ contains
       '  opening_angle softening softening_length free_fall_factor orbit_factor', &
       '  external_potential potential_mass potential_centre schwarzschild_radius', &
       '  pairs_per_thread metric black_hole_mass black_hole_spin test_particles', &
-      '  accretion_radius frame_velocity', &
+      '  accretion_radius frame_velocity energy_variable', &
       'Sinks (point masses) come from PartType5 of ic_file.', &
       'Defaults are those of sphbench.core.Options. restart = .true. continues the run', &
       'saved in ic_file (any sphcore snapshot) bit for bit. Exit status: 0 on success,', &

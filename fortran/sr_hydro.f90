@@ -49,6 +49,9 @@
 !> (Price 2008's conductivity switch), and with the Cullen & Dehnen switch
 !> their R_a = (1 / N_a) sum_b sign(div v_b) nu_b W_ab(h_a) (Cullen &
 !> Dehnen 2010, eq. 17), both with the computing-frame N in place of rho.
+!> And the rate of N with the same velocities,
+!>   dN_a/dt = (1 / Omega_a) sum_b nu_b (v_a - v_b) . grad_a W_ab(h_a),
+!> which the entropy variable of the GR core needs (sph_sr_step's force_pass).
 module sph_sr_hydro
   use sph_kinds, only: dp
   use sph_config, only: sph_options_t, AV_SWITCH_CULLEN_DEHNEN, SR_DISSIPATION_JUMP
@@ -62,11 +65,12 @@ module sph_sr_hydro
 contains
 
   !> Rates dS/dt, deps/dt of every particle that moves, its largest
-  !> pairwise signal speed, the Laplacian of u and R_a of the switches.
+  !> pairwise signal speed, the Laplacian of u, R_a of the switches and dN/dt.
   !> `lorentz` and `enthalpy` are gamma and w.
   subroutine compute_sr_forces(opt, grid, n, x, v, nu, u, h, density, omega, pressure, &
                                sound_speed, lorentz, enthalpy, alpha, alpha_u, divv, frozen, &
-                               dsdt, depsdt, signal_speed, laplacian_u, sign_ratio)
+                               dsdt, depsdt, signal_speed, laplacian_u, sign_ratio, &
+                               density_rate)
     type(sph_options_t), intent(in) :: opt
     type(cell_grid_t), intent(in) :: grid
     integer, intent(in) :: n
@@ -75,7 +79,7 @@ contains
     real(dp), intent(in) :: alpha(:), alpha_u(:), divv(:)
     integer, intent(in) :: frozen(:)
     real(dp), intent(out) :: dsdt(:, :), depsdt(:), signal_speed(:), laplacian_u(:)
-    real(dp), intent(out) :: sign_ratio(:)
+    real(dp), intent(out) :: sign_ratio(:), density_rate(:)
     logical :: need_ratio
 
     need_ratio = opt%av_switch == AV_SWITCH_CULLEN_DEHNEN
@@ -100,6 +104,7 @@ contains
           signal_speed(a) = characteristic_speed(norm2(v(:, a)), sound_speed(a))
           laplacian_u(a) = 0.0_dp
           sign_ratio(a) = 0.0_dp
+          density_rate(a) = 0.0_dp
           cycle
         end if
         call rates_of_particle(a, list)
@@ -114,7 +119,7 @@ contains
       real(dp) :: r, fa, dfa, fb, dfb, grad_a, grad_b, term_a, term_b, q_a, q_b
       real(dp) :: ve_a, ve_b, approach, w_rel, jump, vsig_max, lambda_ab
       real(dp) :: grad_mean, n_mean, vsig_u, deps_cond, lap_u, ratio, w0, dw0
-      real(dp) :: viscosity, grad_average
+      real(dp) :: viscosity, grad_average, n_rate
       integer :: k, b, i, ndim
       logical :: jump_form
 
@@ -134,6 +139,7 @@ contains
       deps_cond = 0.0_dp
       lap_u = 0.0_dp
       ratio = 0.0_dp
+      n_rate = 0.0_dp
       if (need_ratio) then
         call kernel_shape(opt%kernel, ndim, 0.0_dp, w0, dw0)
         ratio = sign(1.0_dp, divv(a))*nu(a)*w0
@@ -198,6 +204,7 @@ contains
         end if
 
         lap_u = lap_u + 2.0_dp*nu(b)/density(b)*(u(a) - u(b))*grad_a/r
+        n_rate = n_rate + nu(b)*approach*grad_a
         if (need_ratio) ratio = ratio + sign(1.0_dp, divv(b))*nu(b)*fa
 
         vsig_max = max(vsig_max, lambda_ab - min(w_rel, 0.0_dp))
@@ -208,6 +215,7 @@ contains
       signal_speed(a) = vsig_max
       laplacian_u(a) = lap_u
       sign_ratio(a) = ratio*sigma/h(a)**ndim/density(a)
+      density_rate(a) = n_rate/omega(a)
     end subroutine rates_of_particle
 
   end subroutine compute_sr_forces

@@ -21,6 +21,17 @@
 !> place of P, and sqrt(-g) = 1 for every metric of sph_metric, so they are
 !> the SR terms unchanged, N being N* = sqrt(-g) Theta n.  The dissipation is
 !> the SR one in the coordinate velocities, which is it exactly in flat space.
+!> With energy_variable = entropy (GR gas) the thermal variable of the step
+!> is K = P / n^Gamma instead of epsilon (as PHANTOM's GR; Liptai & Price
+!> 2019, sec. 2.5): K_n is taken from the state (u, N*, Theta) at the start of
+!> each step, kicked with dK/dt (zero without dissipation; entropy_rates) in
+!> place of epsilon, and every recovery is from (S_i, K, N*)
+!> (gr_recover_entropy), which returns epsilon: `energy` holds epsilon before
+!> and after a step (K in between).  Any S_i with K >= 0 is a state, so the
+!> half kick at fixed x of cold gas on an orbit, which in Kerr-Schild
+!> coordinates moves S_i off the orbit's shell by O(dt Omega S_r), no longer
+!> has to keep epsilon^2 - S^2 above 1 (with epsilon, u = 1e-6 gas on a circle
+!> at r = 10 was held to dt = 6e-5, a Courant step being 0.15).
 !> With test_particles the particles are dust on geodesics: no density or
 !> pair pass, S_i changes by the source term alone and epsilon = -U_0 is
 !> recomputed from S_i and x after every step (its drift is the integrator's
@@ -32,7 +43,7 @@ module sph_sr_step
   use sph_errors, only: SPH_OK, SPH_ERR_STATE, SPH_ERR_INPUT, &
                         SPH_ERR_MEMORY, SPH_ERR_CONVERGENCE, set_error
   use sph_config, only: sph_options_t, BOUNDARY_MIRROR, PHYSICS_SPECIAL_RELATIVISTIC, &
-                        PHYSICS_GENERAL_RELATIVISTIC
+                        PHYSICS_GENERAL_RELATIVISTIC, ENERGY_VARIABLE_ENTROPY
   use sph_kernels, only: kernel_support
   use sph_neighbours, only: cell_grid_t, build_grid, check_search_radius, wrap_periodic
   use sph_density, only: compute_density
@@ -61,8 +72,9 @@ module sph_sr_step
     real(dp), allocatable :: kappa(:), matrix(:, :), velocity_gradient(:, :)
     ! For the Cullen & Dehnen and Price switches (sph_step's update_switches).
     real(dp), allocatable :: divv_old(:), laplacian_u(:), sign_ratio(:)
-    ! sr_rates keeping the entropy: K and Theta of the state on entry.
-    real(dp), allocatable :: entropy(:), theta_guess(:)
+    ! sr_rates keeping the entropy, and the entropy variable: K and Theta of
+    ! the state on entry; dN/dt of the force pass (entropy_rates).
+    real(dp), allocatable :: entropy(:), theta_guess(:), density_rate(:)
     integer, allocatable :: failure(:)
   end type sr_workspace_t
 
@@ -163,7 +175,7 @@ contains
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     integer :: a, nd, axis
-    logical :: general
+    logical :: general, entropy
 
     info = step_info_t()
     call check_time_step(opt, dt, status, message)
@@ -172,6 +184,10 @@ contains
     if (status /= SPH_OK) return
     nd = opt%ndim
     general = opt%physics == PHYSICS_GENERAL_RELATIVISTIC
+    ! The entropy variable: K_n from the state; eps_half then holds K (and
+    ! `energy` the predicted K until recover_range turns it into epsilon).
+    entropy = opt%energy_variable == ENERGY_VARIABLE_ENTROPY
+    if (entropy) call store_entropy(opt, s)
 
     do a = 1, s%n
       if (s%frozen(a) /= 0) then
@@ -181,7 +197,11 @@ contains
         cycle
       end if
       work%s_half(1:nd, a) = momentum(1:nd, a) + 0.5_dp*dt*s%acc(1:nd, a)
-      work%eps_half(a) = energy(a) + 0.5_dp*dt*s%dudt(a)
+      if (entropy) then
+        work%eps_half(a) = work%entropy(a) + 0.5_dp*dt*s%dudt(a)
+      else
+        work%eps_half(a) = energy(a) + 0.5_dp*dt*s%dudt(a)
+      end if
       work%n_half(a) = s%rho(a)*exp(-0.5_dp*dt*s%divv(a))
       work%v_half(1:nd, a) = s%v(1:nd, a)
       work%u_half(a) = s%u(a)
@@ -290,6 +310,8 @@ contains
     type(step_info_t), intent(out) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    integer :: a
+    logical :: entropy
 
     info = step_info_t()
     energy_released = 0.0_dp
@@ -303,17 +325,30 @@ contains
     if (status /= SPH_OK) return
     call ensure_workspace(s%n, opt%ndim, status, message)
     if (status /= SPH_OK) return
+    entropy = opt%energy_variable == ENERGY_VARIABLE_ENTROPY
     if (.not. opt%test_particles) then
-      if (keep_entropy) call store_entropy(opt, s)
+      if (keep_entropy .or. entropy) call store_entropy(opt, s)
       call density_pass(opt, s, s%v, info, status, message)
       if (status /= SPH_OK) return
-      if (keep_entropy) then
+      if (entropy) then
+        ! The entropy variable keeps K anyway: recover_range turns it into epsilon.
+        work%eps_half(1:s%n) = energy(1:s%n)
+        do a = 1, s%n
+          if (s%frozen(a) == 0) energy(a) = work%entropy(a)
+        end do
+      else if (keep_entropy) then
         call energy_at_entropy(opt, s, momentum, energy, energy_released, status, message)
         if (status /= SPH_OK) return
       end if
     end if
     call rates_at_density(opt, s, momentum, energy, status, message)
     if (status /= SPH_OK) return
+    if (entropy) then
+      ! In particle order, so the same bits for any number of threads.
+      do a = 1, s%n
+        energy_released = energy_released + s%mass(a)*(work%eps_half(a) - energy(a))
+      end do
+    end if
     call sr_timestep(opt, s, momentum, energy, info%dt_courant, info%dt_force)
   end subroutine sr_rates
 
@@ -454,7 +489,8 @@ contains
 
   !> Recover v, u, P of the moving particles (in parallel; gather-type:
   !> each particle writes only its own entries) and name the first failure.
-  !> In GR the metric is taken at `positions`; test particles get epsilon = -U_0.
+  !> In GR the metric is taken at `positions`; test particles get epsilon = -U_0;
+  !> with the entropy variable `energy` holds K on entry and epsilon on exit.
   subroutine recover_range(opt, s, positions, momentum, energy, density, v, u, pressure, &
                            status, message)
     type(sph_options_t), intent(in) :: opt
@@ -465,6 +501,7 @@ contains
     character(len=*), intent(out) :: message
     type(metric_t) :: m
     real(dp) :: g(0:3, 0:3), g_inverse(0:3, 0:3), sqrt_minus_g, x3(3), s3(3), v3(3)
+    real(dp) :: theta, eps
     integer :: a, used, nd
     logical :: general
     status = SPH_OK
@@ -472,8 +509,8 @@ contains
     nd = opt%ndim
     general = opt%physics == PHYSICS_GENERAL_RELATIVISTIC
     m = background_metric(opt)
-    !$omp parallel do default(shared) private(used, g, g_inverse, sqrt_minus_g, x3, s3, v3) &
-    !$omp schedule(static)
+    !$omp parallel do default(shared) &
+    !$omp private(used, g, g_inverse, sqrt_minus_g, x3, s3, v3, theta, eps) schedule(static)
     do a = 1, s%n
       work%failure(a) = RECOVER_OK
       if (s%frozen(a) /= 0) cycle
@@ -491,6 +528,17 @@ contains
       call metric_at(m, x3, g, g_inverse, sqrt_minus_g)
       if (opt%test_particles) then
         call geodesic_velocity(g_inverse, s3, v3, work%lorentz(a), energy(a), work%failure(a))
+      else if (opt%energy_variable == ENERGY_VARIABLE_ENTROPY) then
+        ! energy(a) is K on entry and epsilon on exit; Theta of the current v first.
+        theta = generalised_lorentz(g, v3)
+        if (.not. theta > 0.0_dp) theta = 1.0_dp
+        eps = 0.0_dp
+        call gr_recover_entropy(g_inverse, sqrt_minus_g, opt%gamma, s3, energy(a), density(a), &
+                                v3, u(a), pressure(a), theta, eps, work%failure(a))
+        if (work%failure(a) == RECOVER_OK) then
+          energy(a) = eps
+          work%lorentz(a) = theta
+        end if
       else
         call gr_recover(g_inverse, sqrt_minus_g, opt%gamma, s3, energy(a), density(a), v3, &
                         u(a), pressure(a), work%lorentz(a), work%failure(a), used)
@@ -630,10 +678,38 @@ contains
       call compute_sr_forces(opt, work%grid, s%n, s%x, s%v, s%mass, s%u, s%h, s%rho, s%omega, &
                              s%pressure, s%sound_speed, work%lorentz, work%enthalpy, s%alpha, &
                              s%alpha_u, s%divv, s%frozen, s%acc, s%dudt, work%signal_speed, &
-                             work%laplacian_u, work%sign_ratio)
+                             work%laplacian_u, work%sign_ratio, work%density_rate)
+      if (opt%energy_variable == ENERGY_VARIABLE_ENTROPY) call entropy_rates(opt, s)
     end if
     if (opt%physics == PHYSICS_GENERAL_RELATIVISTIC) call add_metric_source(opt, s)
   end subroutine force_pass
+
+  !> The entropy variable's rate from the pair sums (before the metric's source
+  !> is added to dS/dt).  With the first law du = P dn / n^2 + dq, the
+  !> definitions 227, 228, 230 and N* = Theta n (sqrt(-g) = 1 for every metric
+  !> of sph_metric) give along a particle's path
+  !>   d epsilon = v^i dS_i + P dN* / N*^2 + dq / Theta
+  !> once the metric's source in dS_i cancels the change of Theta along the
+  !> path, so the heat is dq/dt = Theta (deps/dt - v^i dS_i/dt - P (dN*/dt) / N*^2)
+  !> with the pair sums of sph_sr_hydro and their dN*/dt, and
+  !> dK/dt = (Gamma - 1) n^(1 - Gamma) dq/dt.  Without dissipation the pair sums
+  !> make dq/dt zero to round-off (the variational scheme is adiabatic).
+  subroutine entropy_rates(opt, s)
+    type(sph_options_t), intent(in) :: opt
+    type(particle_state_t), intent(inout) :: s
+    real(dp) :: heat, rest_density
+    integer :: a, nd
+    nd = opt%ndim
+    !$omp parallel do default(shared) private(heat, rest_density) schedule(static)
+    do a = 1, s%n
+      if (s%frozen(a) /= 0) cycle
+      heat = work%lorentz(a)*(s%dudt(a) - dot_product(s%v(1:nd, a), s%acc(1:nd, a)) &
+                              - s%pressure(a)*work%density_rate(a)/s%rho(a)**2)
+      rest_density = s%rho(a)/work%lorentz(a)
+      s%dudt(a) = (opt%gamma - 1.0_dp)*heat/rest_density**(opt%gamma - 1.0_dp)
+    end do
+    !$omp end parallel do
+  end subroutine entropy_rates
 
   !> The metric's source term of the momentum equation (seed lecture eq. 226;
   !> Liptai & Price 2019, eq. 31):  dS_i/dt += sqrt(-g)/(2 N*) T^mu_nu d_i g_mu_nu
@@ -771,6 +847,7 @@ contains
       s_half(1:nd) = work%s_half(1:nd, a)
       u = work%u_half(a)
       pressure = work%p_half(a)
+      theta = 1.0_dp
       ! The implicit half kick (at the fixed x_n).
       call evaluate_point(m, x0, point)
       do k = 1, max_iterations
@@ -847,21 +924,26 @@ contains
   end subroutine evaluate_point
 
   !> Velocity, u, P, Theta and the metric's source term F_g of a particle
-  !> with (S, epsilon, N*) at a point (u and P carry the first guess in).
+  !> with (S, epsilon, N*) at a point (u and P carry the first guess in); with
+  !> the entropy variable `energy` is K and theta carries the first guess in.
   pure subroutine local_state(opt, point, momentum, energy, density, v, u, pressure, theta, &
                               force, failure)
     type(sph_options_t), intent(in) :: opt
     type(metric_point_t), intent(in) :: point
     real(dp), intent(in) :: momentum(3), energy, density
-    real(dp), intent(out) :: v(3), theta, force(3)
-    real(dp), intent(inout) :: u, pressure
+    real(dp), intent(out) :: v(3), force(3)
+    real(dp), intent(inout) :: u, pressure, theta
     integer, intent(out) :: failure
     real(dp) :: eps, enthalpy
     integer :: used
     force = 0.0_dp
     v = 0.0_dp
-    theta = 1.0_dp
-    if (opt%test_particles) then
+    if (opt%energy_variable == ENERGY_VARIABLE_ENTROPY) then
+      call gr_recover_entropy(point%g_inverse, point%sqrt_minus_g, opt%gamma, momentum, energy, &
+                              density, v, u, pressure, theta, eps, failure)
+      enthalpy = 1.0_dp + opt%gamma*u
+    else if (opt%test_particles) then
+      theta = 1.0_dp
       call geodesic_velocity(point%g_inverse, momentum, v, theta, eps, failure)
       enthalpy = 1.0_dp
       u = 0.0_dp
@@ -919,7 +1001,7 @@ contains
     type(particle_state_t), intent(in) :: s
     real(dp), intent(in) :: momentum(:, :), energy(:)
     real(dp), intent(out) :: dt_courant, dt_force
-    real(dp) :: s_norm, theta, a2, b1, c0, disc, q, root, r
+    real(dp) :: s_norm, theta, a2, b1, c0, disc, q, root, r, k_now
     real(dp) :: g(0:3, 0:3), g_inverse(0:3, 0:3), sqrt_minus_g, x3(3), p(0:3), dp_dt(0:3)
     type(metric_t) :: m
     integer :: a, nd
@@ -944,6 +1026,15 @@ contains
         dt_force = min(dt_force, opt%orbit_factor*sqrt(r**3/m%mass))
       end if
       if (opt%test_particles) cycle
+      if (opt%energy_variable == ENERGY_VARIABLE_ENTROPY) then
+        ! Every K >= 0 is a state: only a falling K (conduction) limits the step.
+        if (s%dudt(a) < 0.0_dp) then
+          k_now = (opt%gamma - 1.0_dp)*s%u(a) &
+                  /(s%rho(a)/work%lorentz(a))**(opt%gamma - 1.0_dp)
+          dt_force = min(dt_force, opt%force_factor*k_now/(-s%dudt(a)))
+        end if
+        cycle
+      end if
       if (general) then
         ! theta = -g^mu_nu p_mu p_nu - 1 for the covector p = (-epsilon, S) at
         ! P = 0 (w(0)^2 - 1, see sph_gr_primitives), quadratic along the kick.
@@ -996,7 +1087,7 @@ contains
                   work%n_half, work%lorentz, work%enthalpy, work%signal_speed, work%shear2, &
                   work%kappa, work%matrix, work%velocity_gradient, work%failure, &
                   work%divv_old, work%laplacian_u, work%sign_ratio, work%entropy, &
-                  work%theta_guess)
+                  work%theta_guess, work%density_rate)
     end if
     allocate (work%s_half(ndim, n), work%v_half(ndim, n), work%hydro_acc(ndim, n), &
               work%metric_end(ndim, n), work%eps_half(n), work%u_half(n), &
@@ -1004,7 +1095,7 @@ contains
               work%signal_speed(n), work%shear2(n), work%kappa(n), &
               work%matrix(ndim*ndim, n), work%velocity_gradient(ndim*ndim, n), &
               work%failure(n), work%divv_old(n), work%laplacian_u(n), work%sign_ratio(n), &
-              work%entropy(n), work%theta_guess(n), stat=alloc_stat)
+              work%entropy(n), work%theta_guess(n), work%density_rate(n), stat=alloc_stat)
     if (alloc_stat /= 0) then
       call set_error(status, message, SPH_ERR_MEMORY, 'cannot allocate the SR step workspace')
       return

@@ -52,6 +52,7 @@ RECONSTRUCTIONS = {"none": 0, "van-leer": 1}
 PHYSICS = {"newtonian": 1, "special-relativistic": 2, "general-relativistic": 3}
 METRICS = {"minkowski": 0, "schwarzschild": 1, "kerr": 2, "moving-frame": 3}
 SR_DISSIPATIONS = {"pressure": 1, "jump": 2}
+ENERGY_VARIABLES = {"energy": 1, "entropy": 2}
 SELF_GRAVITY = {"none": 0, "tree": 1}
 SOFTENINGS = {"kernel": 1, "fixed": 2}
 EXTERNAL_POTENTIALS = {"none": 0, "point-mass": 1, "paczynski-wiita": 2}
@@ -145,6 +146,13 @@ class Options:
     pressure on the jump of the projected canonical momentum S*, whose Newtonian
     limit is the Newtonian core's) or ``jump`` (Chow & Monaghan 1997, Rosswog 2010:
     the jumps of S* and epsilon* with kernel-averaged gradients)."""
+    energy_variable: str = "energy"
+    """Thermal variable of general-relativistic gas (``fortran/sr_step.f90``): ``energy``
+    (the canonical energy epsilon; sum nu epsilon conserved to round-off) or ``entropy``
+    (K = P / n^Gamma, as PHANTOM's GR: changed only by dissipation, and every S with
+    K >= 0 is a state, so cold orbiting gas is not held to tiny steps; energy is then
+    conserved to the integrator's error).  ``particles.energy`` holds epsilon either
+    way; with ``entropy`` ``dudt`` is dK/dt."""
     cond_signal: str = "price2008"
     """Signal speed of the conductivity: ``price2008`` (sqrt(|P_a - P_b| / rho_ab),
     Price 2008), ``linear`` (|P_a - P_b| / (rho_ab c_ab), ours: a finite gain in
@@ -269,6 +277,7 @@ class Options:
             float(self.black_hole_spin),
             int(bool(self.test_particles)),
             np.asarray(self.frame_velocity, dtype=np.float64),
+            _choice("energy_variable", self.energy_variable, ENERGY_VARIABLES),
         )
         _raise_for_status(status, message)
         if not (math.isfinite(self.accretion_radius) and self.accretion_radius >= 0.0):

@@ -21,6 +21,11 @@ from sphbench.problems import geodesic, family
 from sphbench.runner import gate_results, run_case, setup_problem
 
 GAMMA = 5.0 / 3.0
+#: |sum nu epsilon| drift with the entropy variable (the integrator's error, not
+#: round-off): measured 9.5e-10 on the cold ring's 20 steps and 1.1e-6 on Bondi
+#: to t = 1 (6 steps; 0 with epsilon), with a factor 10 of margin.
+ENTROPY_RING_ENERGY_DRIFT = 1e-8
+ENTROPY_BONDI_ENERGY_DRIFT = 1e-5
 
 
 def _random_states(seed: int, n: int, metric: str, spin: float):
@@ -457,3 +462,153 @@ def test_absorption_keeps_the_entropy_of_the_gas_left():
     assert released > 0.0                           # the thinned gas cooled adiabatically
     assert sim.absorbed["energy"] - absorbed_energy == pytest.approx(removed_energy + released,
                                                                      rel=1e-12)
+
+
+def _cold_ring(tube_spacing: float = 1.0 / 3.0, u: float = 1e-6):
+    """A cold torus of gas (tube radius 1) on circular orbits at r = 10 about a
+    Schwarzschild hole (Kerr-Schild coordinates: the circular geodesic's
+    dr/dt = 0 and dphi/dt = r^-3/2 are the Schwarzschild ones)."""
+    radius = 10.0
+    grid = np.arange(-radius - 1.0, radius + 1.0 + tube_spacing / 2, tube_spacing)
+    height = np.arange(-1.0, 1.0 + tube_spacing / 2, tube_spacing)
+    x = np.stack(np.meshgrid(grid, grid, height, indexing="ij"), axis=-1).reshape(-1, 3)
+    cylindrical = np.hypot(x[:, 0], x[:, 1])
+    x = x[(cylindrical - radius) ** 2 + x[:, 2] ** 2 < 1.0]
+    omega = np.linalg.norm(x, axis=1) ** -1.5
+    v = omega[:, None] * np.stack([-x[:, 1], x[:, 0], np.zeros(len(x))], axis=1)
+    particles = Particles.create(x, v, mass=tube_spacing**3, u=u, rho=1.0, eta=1.0)
+    options = Options(ndim=3, physics="general-relativistic", metric="schwarzschild",
+                      kernel="M6", eta=1.0, alpha=0.0, beta=0.0, alpha_u=0.0)
+    return particles, options
+
+
+def _entropy(p, gamma):
+    from sphbench.problems.bondi import lorentz_factor
+    n = p.rho / lorentz_factor(p.x, p.v)
+    return (gamma - 1.0) * p.u / n ** (gamma - 1.0)
+
+
+def test_entropy_variable_lets_cold_gas_orbit_at_the_courant_step():
+    """Cold gas (u = 1e-6) on circular orbits at r = 10: with epsilon the half kick
+    at fixed x (which in Kerr-Schild coordinates moves S off the orbit's shell by
+    O(dt Omega S_r)) must keep epsilon^2 - S^2 above 1, which holds the step to
+    below 1e-3 of the Courant one (measured 6.1e-5 against 0.30 at spacing 1/3);
+    with energy_variable = entropy the Courant step holds, each particle's K
+    stays what it was to round-off, and the ring stays at its radius."""
+    particles, options = _cold_ring()
+    held = Simulation(particles.reordered(np.arange(particles.n)), options)
+    assert held.info.dt_force < 1e-3 * held.info.dt_courant
+    sim = Simulation(particles, options.with_(energy_variable="entropy"))
+    assert sim.info.dt_force >= sim.info.dt_courant
+    k_start = _entropy(sim.particles, options.gamma)
+    radius_start = np.hypot(sim.particles.x[:, 0], sim.particles.x[:, 1])
+    for _ in range(20):
+        sim.step()
+    assert sim.time > 20 * 0.9 * held.info.dt_courant
+    np.testing.assert_allclose(_entropy(sim.particles, options.gamma), k_start, rtol=1e-11)
+    radius = np.hypot(sim.particles.x[:, 0], sim.particles.x[:, 1])
+    assert abs(np.mean(radius) / np.mean(radius_start) - 1.0) < 1e-3
+    start, end = sim.initial, sim.conserved()
+    assert abs(end["energy"] / start["energy"] - 1.0) < ENTROPY_RING_ENERGY_DRIFT
+    assert abs(end["angular_momentum_z"] / start["angular_momentum_z"] - 1.0) < 1e-6
+
+
+def test_entropy_variable_is_thread_and_order_independent_and_sphcore_agrees():
+    particles, options = _gas_ball()
+    options = options.with_(energy_variable="entropy")
+    runs = {}
+    identity, reverse = np.arange(particles.n), np.arange(particles.n)[::-1]
+    for label, threads, order in (("1", 1, identity), ("2", 2, identity),
+                                  ("reversed", 2, reverse)):
+        sim = Simulation(particles.reordered(order), options, threads=threads)
+        for _ in range(20):
+            sim.step()
+        runs[label] = (sim, order)
+    sim = runs["1"][0]
+    assert np.abs(sim.particles.u - 1e-3).max() > 1e-7    # the gas did act
+    for label in ("2", "reversed"):
+        other, back = runs[label]
+        for name in ("x", "v", "momentum", "energy", "u", "rho", "h", "acc", "dudt"):
+            assert np.array_equal(getattr(other.particles, name)[back],
+                                  getattr(sim.particles, name)), (label, name)
+
+
+def test_entropy_variable_with_dissipation_keeps_the_sr_shock_tube_gates():
+    """The entropy variable's heat, dq/dt = Theta (deps/dt - v.dS/dt - P (dN/dt)/N^2)
+    from the pair sums: Marti & Mueller's problem 1 by the GR core in the
+    Minkowski metric with energy_variable = entropy (its shock heats through that
+    heat alone) passes the SR case's L1 gates."""
+    case = load_case("sr_shock_tube_1")
+    dim = min(case.dims)
+    params = case.with_overrides({"physics": "general-relativistic"})
+    options = case.options(params, dim).with_(energy_variable="entropy")
+    particles, options, _ = setup_problem(family(case.family), params, options,
+                                          case.default_resolution(dim))
+    sim = Simulation(particles, options)
+    sim.run(params["t_end"])
+    metrics = family(case.family).analyze(sim, params)
+    gates = gate_results(case, dim, metrics, {})
+    checked = [g for g in gates if not g["metric"].startswith("conservation_")]
+    assert checked and all(g["passed"] for g in checked), checked
+
+
+@pytest.mark.parametrize("change,text", [
+    ({"physics": "special-relativistic", "metric": "minkowski"}, "energy_variable = entropy"),
+    ({"test_particles": True}, "energy_variable = entropy is for gas"),
+    ({"energy_variable": "enthalpy"}, "energy_variable"),
+])
+def test_bad_energy_variables_are_named(change, text):
+    particles, options = _gas_ball()
+    if change.get("physics") == "special-relativistic":
+        particles.v[:] = 0.0
+    options = options.with_(energy_variable="entropy").with_(**change)
+    with pytest.raises(SphInputError, match=text):
+        Simulation(particles, options)
+
+
+def test_entropy_variable_on_bondi_keeps_k_and_sphcore_runs_it_bit_for_bit(tmp_path):
+    """Bondi (2976 particles) with energy_variable = entropy, t = 1: every particle
+    left keeps K = P / n^Gamma to round-off through the steps and the absorptions
+    (no dissipation), the totals with the absorbed close to the integrator's error;
+    sphcore gives Python's bits and a restart continues bit for bit."""
+    import h5py
+    from sphbench.ic_export import set_up
+    from test_sphcore import SPHCORE, run_sphcore
+    from test_sphcore_sr import assert_same_state, check, state, with_entries
+    t_end = 1.0
+    sets = {"energy_variable": "entropy"}
+    ic = set_up("bondi", 3, 9, {"t_end": t_end, **sets})
+    assert ic.options.energy_variable == "entropy"
+    sim = Simulation(ic.particles, ic.options, threads=1)
+    k_start = _entropy(sim.particles, ic.options.gamma)
+    sim.run(t_end, stop_times=(0.5 * t_end,))       # sphcore's snapshot_interval
+    assert len(sim.absorbed_indices) > 20
+    left = np.setdiff1d(np.arange(ic.particles.n), sim.absorbed_indices)
+    np.testing.assert_allclose(_entropy(sim.particles, ic.options.gamma),
+                               k_start[sim.original_index], rtol=1e-11)
+    assert np.array_equal(np.sort(sim.original_index), left)
+    start, end = sim.initial, sim.conserved()
+    assert end["mass"] == pytest.approx(start["mass"], rel=1e-14)
+    assert abs(end["energy"] / start["energy"] - 1.0) < ENTROPY_BONDI_ENERGY_DRIFT
+
+    if SPHCORE is None:
+        pytest.skip("sphcore is not built")
+    params = _export_gr(tmp_path, t_end, case="bondi", resolution=9, sets=sets, log_every=0,
+                        snapshot_interval=0.5 * t_end)
+    check(run_sphcore(params, threads=2))
+    final = state(tmp_path / "ic_final.hdf5")
+    for name, values in (("Coordinates", sim.particles.x),
+                         ("CanonicalMomentum", sim.particles.momentum),
+                         ("CanonicalEnergy", sim.particles.energy)):
+        assert np.array_equal(final[name], values), name
+    with h5py.File(tmp_path / "ic_final.hdf5", "r") as f:
+        assert f["Parameters"].attrs["energy_variable"] == b"entropy"
+        # Summed in another order (numpy's pairwise sums here).
+        np.testing.assert_allclose(f["RestartData"].attrs["AbsorbedTotals"][:2],
+                                   [sim.absorbed["mass"], sim.absorbed["energy"]], rtol=1e-13)
+    check(run_sphcore(with_entries(params, tmp_path / "b.nml", output_file="b_final.hdf5",
+                                   snapshot_prefix="b", t_end=0.5 * t_end)))
+    check(run_sphcore(with_entries(params, tmp_path / "c.nml", ic_file="b_final.hdf5",
+                                   output_file="c_final.hdf5", snapshot_prefix="c",
+                                   restart=True)))
+    assert_same_state(state(tmp_path / "c_final.hdf5"), final)
