@@ -25,10 +25,17 @@ sets its own switch for that, I_WILL_NOT_PUBLISH_CRAP=yes.  The two codes run
 alternately, one thread each (particle-updates per second per core), each
 timed from start to end of its evolution including its start-up density pass.
 
+PHANTOM's kernel is chosen when it is built (its grbondi set-up takes the M6
+quintic; ``KERNEL=cubic`` gives M4), ours with ``--set kernel=...``; the table
+records both (PHANTOM's from its log), and hfact = eta = the case's 1.0 in both.
+
 Build PHANTOM outside the repository (its source is public), e.g.
 
     make SETUP=grbondi SYSTEM=gfortran OPENMP=yes phantom
     .venv/bin/python benchmarks/compare_phantom_bondi.py --phantom /path/to/bin/phantom
+    make SETUP=grbondi SYSTEM=gfortran OPENMP=yes KERNEL=cubic phantom   # elsewhere
+    .venv/bin/python benchmarks/compare_phantom_bondi.py --phantom /other/bin/phantom \
+        --set kernel=M4
 """
 
 from __future__ import annotations
@@ -104,7 +111,7 @@ def run_sphbench(params, options, resolution):
     out = bondi.profiles(sim, params)
     inside = (out["r"] > params["r_low"]) & (out["r"] < params["r_high"])
     # U = -u^r, the same in both codes' coordinates.
-    return {"N": len(particles.x), "steps": sim.steps, "wall_s": wall,
+    return {"N": len(particles.x), "kernel": options.kernel, "steps": sim.steps, "wall_s": wall,
             "updates_per_s": len(particles.x) * sim.steps / wall,
             "l1_n": l1(out["n"][inside], out["n_exact"][inside]),
             "l1_v": l1(out["v_r"][inside], out["v_r_exact"][inside]),
@@ -169,6 +176,7 @@ def run_phantom(executable, params, flow, resolution: int, work: Path, dissipati
     if done.returncode != 0 or not final.exists():
         raise SystemExit(f"PHANTOM failed in {work}: see run.log")
     steps = len(re.findall(r"^\s*t =\s", done.stdout, flags=re.M))
+    kernel = re.search(r"Using (\S+)", done.stdout)
     sdf = sarracen.read_phantom(str(final))
     alive = sdf["h"].to_numpy() > 0.0
     x = sdf[["x", "y", "z"]].to_numpy()[alive]
@@ -184,8 +192,8 @@ def run_phantom(executable, params, flow, resolution: int, work: Path, dissipati
     inflow = -v_r / np.sqrt(norm)
     gamma = flow.gamma
     entropy = (gamma - 1.0) * sdf["u"].to_numpy()[alive][inside] / n ** (gamma - 1.0)
-    return {"N": count, "steps": steps, "wall_s": wall,
-            "updates_per_s": count * steps / wall,
+    return {"N": count, "kernel": kernel.group(1) if kernel else "?", "steps": steps,
+            "wall_s": wall, "updates_per_s": count * steps / wall,
             "l1_n": l1(n, flow.density(r[inside])),
             "l1_v": l1(v_r, schwarzschild_radial_velocity(flow, r[inside])),
             "l1_U": l1(inflow, flow.inflow_speed(r[inside])),
@@ -198,9 +206,12 @@ def main(argv=None) -> int:
     parser.add_argument("--resolutions", type=int, nargs="+", default=[12, 16, 24])
     parser.add_argument("--out", help="write the table as JSON here")
     parser.add_argument("--work", help="keep PHANTOM's runs in this (new) directory")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a parameter of sphbench's runs (e.g. kernel=M4)")
     args = parser.parse_args(argv)
     case = load_case("bondi")
-    params = case.with_overrides(OVERRIDES)
+    ours = dict(item.split("=", 1) for item in args.set)
+    params = case.with_overrides({**OVERRIDES, **ours})
     rows = []
     with tempfile.TemporaryDirectory(prefix="phantom-bondi-") as scratch:
         scratch = args.work or scratch
@@ -215,7 +226,8 @@ def main(argv=None) -> int:
                                           dissipation)
             for label, row in runs.items():
                 rows.append({"resolution": resolution, "code": label, **row})
-                print(f"res {resolution:3d} {label:20s} N {row['N']:6d} steps {row['steps']:4d} "
+                print(f"res {resolution:3d} {label:20s} {row['kernel']:>6s} N {row['N']:6d} "
+                      f"steps {row['steps']:4d} "
                       f"wall {row['wall_s']:7.2f} s  updates/s/core {row['updates_per_s']:9.3e}  "
                       f"L1(n) {row['l1_n']:.4e}  L1(v_r) {row['l1_v']:.4e}  "
                       f"L1(U) {row['l1_U']:.4e}  "

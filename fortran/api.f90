@@ -443,9 +443,7 @@ contains
                       v(:, a), u(a), pressure(a), theta(a), failure, used)
       iterations(a) = used
       if (failure /= RECOVER_OK) then
-        write (text, '(a,i0,a,i0)') 'particle ', a, ': recovery failed with code ', failure
-        call set_error(stat, message, SPH_ERR_INPUT, trim(text))
-        status = stat
+        call recovery_failed(a, failure, status, message)
         return
       end if
     end do
@@ -475,13 +473,23 @@ contains
                               density(a), v(:, a), u(a), pressure(a), theta(a), energy(a), &
                               failure)
       if (failure /= RECOVER_OK) then
-        write (text, '(a,i0,a,i0)') 'particle ', a, ': recovery failed with code ', failure
-        call set_error(stat, message, SPH_ERR_INPUT, trim(text))
-        status = stat
+        call recovery_failed(a, failure, status, message)
         return
       end if
     end do
   end subroutine gr_primitives_at_entropy
+
+  !> The error of gr_primitives and gr_primitives_at_entropy for particle a.
+  subroutine recovery_failed(a, failure, status, message)
+    integer, intent(in) :: a, failure
+    integer(c_int), intent(out) :: status
+    character(len=256), intent(out) :: message
+    character(len=64) :: text
+    integer :: stat
+    write (text, '(a,i0,a,i0)') 'particle ', a, ': recovery failed with code ', failure
+    call set_error(stat, message, SPH_ERR_INPUT, trim(text))
+    status = stat
+  end subroutine recovery_failed
 
   !> S_i, epsilon and Theta from v, u and N* at positions x (for tests).
   subroutine gr_conserved_values(metric, mass, spin, frame_velocity, gas_gamma, n, x, v, u, &

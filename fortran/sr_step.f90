@@ -417,12 +417,8 @@ contains
       work%eps_half(a) = eps
     end do
     !$omp end parallel do
-    do a = 1, s%n
-      if (work%failure(a) /= RECOVER_OK) then
-        call recovery_error(a, work%failure(a), status, message)
-        return
-      end if
-    end do
+    call first_failure(s%n, status, message)
+    if (status /= SPH_OK) return
     ! In particle order, so the same bits for any number of threads.
     do a = 1, s%n
       released = released + s%mass(a)*(energy(a) - work%eps_half(a))
@@ -550,13 +546,24 @@ contains
       if (work%failure(a) == RECOVER_OK) v(1:nd, a) = v3(1:nd)
     end do
     !$omp end parallel do
-    do a = 1, s%n
+    call first_failure(s%n, status, message)
+  end subroutine recover_range
+
+  !> The error of the first particle whose work%failure is set, if any.
+  subroutine first_failure(n, status, message)
+    integer, intent(in) :: n
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    integer :: a
+    status = SPH_OK
+    message = ''
+    do a = 1, n
       if (work%failure(a) /= RECOVER_OK) then
         call recovery_error(a, work%failure(a), status, message)
         return
       end if
     end do
-  end subroutine recover_range
+  end subroutine first_failure
 
   subroutine recovery_error(a, failure, status, message)
     integer, intent(in) :: a, failure

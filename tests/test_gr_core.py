@@ -166,26 +166,39 @@ def _gas_ball(n_side: int = 6, radius: float = 20.0):
     return particles, options
 
 
-def test_gas_in_curved_space_conserves_energy_and_is_thread_and_order_independent():
-    particles, options = _gas_ball()
+def _runs_by_threads_and_order(particles, options, steps: int) -> dict:
+    """The same run on 1 and 2 threads and on 2 threads in reversed memory order,
+    each as (simulation, order): stored particle i is particle order[i], and
+    order is its own inverse."""
     runs = {}
     identity, reverse = np.arange(particles.n), np.arange(particles.n)[::-1]
     for label, threads, order in (("1", 1, identity), ("2", 2, identity),
                                   ("reversed", 2, reverse)):
         sim = Simulation(particles.reordered(order), options, threads=threads)
-        for _ in range(40):
+        for _ in range(steps):
             sim.step()
-        runs[label] = (sim, order)   # stored particle i is particle order[i]: order is its own inverse
+        runs[label] = (sim, order)
+    return runs
+
+
+def _assert_same_bits(runs: dict, names) -> None:
+    sim = runs["1"][0]
+    for label in ("2", "reversed"):
+        other, back = runs[label]
+        for name in names:
+            assert np.array_equal(getattr(other.particles, name)[back],
+                                  getattr(sim.particles, name)), (label, name)
+
+
+def test_gas_in_curved_space_conserves_energy_and_is_thread_and_order_independent():
+    particles, options = _gas_ball()
+    runs = _runs_by_threads_and_order(particles, options, 40)
     sim = runs["1"][0]
     first = sim.initial
     # sum nu epsilon: the pair terms are antisymmetric and the metric is static.
     assert abs(sim.conserved()["energy"] - first["energy"]) < 1e-14 * abs(first["energy"])
     assert sim.time > 10.0 and np.abs(sim.particles.u - 1e-3).max() > 1e-7   # gas did act
-    for label in ("2", "reversed"):
-        other, back = runs[label]
-        for name in ("x", "v", "momentum", "energy", "u", "rho", "h", "acc"):
-            assert np.array_equal(getattr(other.particles, name)[back],
-                                  getattr(sim.particles, name)), (label, name)
+    _assert_same_bits(runs, ("x", "v", "momentum", "energy", "u", "rho", "h", "acc"))
 
 
 def test_gas_in_flat_space_conserves_momentum_and_in_curved_space_angular_momentum():
@@ -513,24 +526,14 @@ def test_entropy_variable_lets_cold_gas_orbit_at_the_courant_step():
     assert abs(end["angular_momentum_z"] / start["angular_momentum_z"] - 1.0) < 1e-6
 
 
-def test_entropy_variable_is_thread_and_order_independent_and_sphcore_agrees():
+def test_entropy_variable_is_thread_and_order_independent():
+    """The warm ball on its orbit (alpha = 1: its shear heats it, through the
+    entropy variable's heat) with energy_variable = entropy: the same bits on 1
+    and 2 threads and in reversed memory order."""
     particles, options = _gas_ball()
-    options = options.with_(energy_variable="entropy")
-    runs = {}
-    identity, reverse = np.arange(particles.n), np.arange(particles.n)[::-1]
-    for label, threads, order in (("1", 1, identity), ("2", 2, identity),
-                                  ("reversed", 2, reverse)):
-        sim = Simulation(particles.reordered(order), options, threads=threads)
-        for _ in range(20):
-            sim.step()
-        runs[label] = (sim, order)
-    sim = runs["1"][0]
-    assert np.abs(sim.particles.u - 1e-3).max() > 1e-7    # the gas did act
-    for label in ("2", "reversed"):
-        other, back = runs[label]
-        for name in ("x", "v", "momentum", "energy", "u", "rho", "h", "acc", "dudt"):
-            assert np.array_equal(getattr(other.particles, name)[back],
-                                  getattr(sim.particles, name)), (label, name)
+    runs = _runs_by_threads_and_order(particles, options.with_(energy_variable="entropy"), 20)
+    assert np.abs(runs["1"][0].particles.u - 1e-3).max() > 1e-7    # the gas did act
+    _assert_same_bits(runs, ("x", "v", "momentum", "energy", "u", "rho", "h", "acc", "dudt"))
 
 
 def test_entropy_variable_with_dissipation_keeps_the_sr_shock_tube_gates():
