@@ -432,7 +432,6 @@ contains
     type(metric_t) :: m
     real(dp) :: g_point(0:3, 0:3), inverse_point(0:3, 0:3), sqrt_g
     integer :: a, stat, failure, used
-    character(len=64) :: text
     iterations = 0
     call metric_of(metric, mass, spin, frame_velocity, m, stat, message)
     status = stat
@@ -463,7 +462,6 @@ contains
     type(metric_t) :: m
     real(dp) :: g_point(0:3, 0:3), inverse_point(0:3, 0:3), sqrt_g
     integer :: a, stat, failure
-    character(len=64) :: text
     call metric_of(metric, mass, spin, frame_velocity, m, stat, message)
     status = stat
     if (stat /= SPH_OK) return
