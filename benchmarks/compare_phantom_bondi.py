@@ -27,7 +27,8 @@ timed from start to end of its evolution including its start-up density pass.
 
 PHANTOM's kernel is chosen when it is built (its grbondi set-up takes the M6
 quintic; ``KERNEL=cubic`` gives M4), ours with ``--set kernel=...``; the table
-records both (PHANTOM's from its log), and hfact = eta = the case's 1.0 in both.
+records both (PHANTOM's from its log), and PHANTOM's hfact is our eta (the case's,
+or --set eta=...).
 
 Build PHANTOM outside the repository (its source is public), e.g.
 
@@ -133,14 +134,15 @@ def write_dump(path: Path, params: dict, flow, resolution: int) -> int:
     v = schwarzschild_radial_velocity(flow, r)[:, None] * x / r[:, None]
     gamma = flow.gamma
     u = flow.polytropic_constant * flow.density(r) ** (gamma - 1.0) / (gamma - 1.0)
-    h = (mass / computing_density(r)) ** (1.0 / 3.0)     # hfact 1; PHANTOM iterates it
+    hfact = float(params["eta"])
+    h = hfact * (mass / computing_density(r)) ** (1.0 / 3.0)   # PHANTOM iterates it
     columns = {"x": x[:, 0], "y": x[:, 1], "z": x[:, 2], "vx": v[:, 0], "vy": v[:, 1],
                "vz": v[:, 2], "h": h, "u": u, "itype": np.ones(len(r), dtype=np.int8)}
     # Units in which PHANTOM's G and c (cgs, as its physcon module has them) are 1.
     gravity, light = 6.672041e-8, 2.997924e10
     udist = gravity / light**2
     params = {"time": 0.0, "udist": udist, "umass": 1.0, "utime": udist / light, "umagfd": 1.0,
-              "hfact": 1.0, "gamma": float(gamma), "ieos": 2, "iexternalforce": 1, "ntypes": 8,
+              "hfact": hfact, "gamma": float(gamma), "ieos": 2, "iexternalforce": 1, "ntypes": 8,
               "nparttot": len(r)}
     for kind in range(1, 9):
         suffix = "" if kind == 1 else f"_{kind}"
@@ -160,7 +162,7 @@ def run_phantom(executable, params, flow, resolution: int, work: Path, dissipati
     # With no input file PHANTOM writes its defaults for this build and stops.
     subprocess.run([str(executable), "bondi.in"], cwd=work, env=env, capture_output=True)
     settings = {"dumpfile": "bondi_00000.tmp", "tmax": repr(params["t_end"]),
-                "dtmax": repr(params["t_end"]), "hfact": "1.0",
+                "dtmax": repr(params["t_end"]), "hfact": repr(float(params["eta"])),
                 "accradius1": repr(params["accretion_radius"]),
                 "accradius1_hard": repr(params["accretion_radius"])}
     if not dissipation:

@@ -11,8 +11,10 @@ sphbench.ics.stars does for stars) so that the baryon number inside each
 radius is the flow's, integral 4 pi r^2 N*(r) dr; equal baryon numbers, each
 the shell's over (4 pi / 3) resolution^3 (the lattice's volume per particle); the
 exact coordinate velocity, N* and u = K n^(Gamma-1) / (Gamma - 1) at each
-particle.  The flow is smooth, so no dissipation (alpha = alpha_u = 0 in the
-case).  Particles inside the ``accretion_radius`` leave the run.
+particle.  The flow is smooth, so no dissipation (alpha = alpha_u = beta = 0 in
+the case: the core's beta term acts without alpha).  Particles inside the
+``accretion_radius`` leave the run, and the gas left keeps its entropy
+(``fortran/sr_step.f90``, sr_rates).
 
 The flow inside the sonic radius is supersonic, so neither the inner edge
 nor the outer one (a free surface whose rarefaction moves in at about the
