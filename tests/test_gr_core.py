@@ -615,3 +615,23 @@ def test_entropy_variable_on_bondi_keeps_k_and_sphcore_runs_it_bit_for_bit(tmp_p
                                    output_file="c_final.hdf5", snapshot_prefix="c",
                                    restart=True)))
     assert_same_state(state(tmp_path / "c_final.hdf5"), final)
+
+
+@pytest.mark.xfail(strict=True, raises=SphError, reason=(
+    "the entropy variable in a strong relativistic blast wave (Marti & Mueller's "
+    "problem 2): measured, K of the particles at the initial jump runs away (u 1e14 by "
+    "step 9) and the run stops (coordinate speed >= 1); with a limit of force_factor K "
+    "on its change per kick it runs, but with 19 % energy error and L1 of v, P 0.142, "
+    "74 against the gates 0.060, 9.8.  Our reading: the heat Theta (deps/dt - v.dS/dt "
+    "- P (dN/dt)/N^2) is the energy variable's only to first order in the kick, and "
+    "the S*-jump viscosity that a hot neighbour (w ~ 250) puts on a cold particle kicks "
+    "it far in one step.  The energy variable conserves energy exactly and runs the "
+    "case within its gates; use entropy for smooth and cold flows"))
+def test_entropy_variable_in_the_sr_blast_wave():
+    case = load_case("sr_blast_wave")
+    dim = min(case.dims)
+    params = case.with_overrides({"physics": "general-relativistic"})
+    options = case.options(params, dim).with_(energy_variable="entropy")
+    particles, options, _ = setup_problem(family(case.family), params, options,
+                                          case.default_resolution(dim))
+    Simulation(particles, options).run(params["t_end"])
