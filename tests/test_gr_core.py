@@ -536,18 +536,24 @@ def test_entropy_variable_is_thread_and_order_independent():
     _assert_same_bits(runs, ("x", "v", "momentum", "energy", "u", "rho", "h", "acc", "dudt"))
 
 
-def test_entropy_variable_with_dissipation_keeps_the_sr_shock_tube_gates():
-    """The entropy variable's heat, dq/dt = Theta (deps/dt - v.dS/dt - P (dN/dt)/N^2)
-    from the pair sums: Marti & Mueller's problem 1 by the GR core in the
-    Minkowski metric with energy_variable = entropy (its shock heats through that
-    heat alone) passes the SR case's L1 gates."""
-    case = load_case("sr_shock_tube_1")
+def _sr_case_with_entropy(name: str):
+    """An SR catalogue case at its default resolution as the GR core runs it
+    (Minkowski metric) with energy_variable = entropy: (case, dim, params, sim)."""
+    case = load_case(name)
     dim = min(case.dims)
     params = case.with_overrides({"physics": "general-relativistic"})
     options = case.options(params, dim).with_(energy_variable="entropy")
     particles, options, _ = setup_problem(family(case.family), params, options,
                                           case.default_resolution(dim))
-    sim = Simulation(particles, options)
+    return case, dim, params, Simulation(particles, options)
+
+
+def test_entropy_variable_with_dissipation_keeps_the_sr_shock_tube_gates():
+    """The entropy variable's heat, dq/dt = Theta (deps/dt - v.dS/dt - P (dN/dt)/N^2)
+    from the pair sums: Marti & Mueller's problem 1 by the GR core in the
+    Minkowski metric with energy_variable = entropy (its shock heats through that
+    heat alone) passes the SR case's L1 gates."""
+    case, dim, params, sim = _sr_case_with_entropy("sr_shock_tube_1")
     sim.run(params["t_end"])
     metrics = family(case.family).analyze(sim, params)
     gates = gate_results(case, dim, metrics, {})
@@ -628,10 +634,5 @@ def test_entropy_variable_on_bondi_keeps_k_and_sphcore_runs_it_bit_for_bit(tmp_p
     "it far in one step.  The energy variable conserves energy exactly and runs the "
     "case within its gates; use entropy for smooth and cold flows"))
 def test_entropy_variable_in_the_sr_blast_wave():
-    case = load_case("sr_blast_wave")
-    dim = min(case.dims)
-    params = case.with_overrides({"physics": "general-relativistic"})
-    options = case.options(params, dim).with_(energy_variable="entropy")
-    particles, options, _ = setup_problem(family(case.family), params, options,
-                                          case.default_resolution(dim))
-    Simulation(particles, options).run(params["t_end"])
+    _, _, params, sim = _sr_case_with_entropy("sr_blast_wave")
+    sim.run(params["t_end"])
