@@ -59,7 +59,7 @@ contains
   !> at i + (j - 1) D.
   subroutine compute_density(opt, grid, n, x, v, mass, weight, frozen, h, rho, omega, &
                              kappa, divv, shear2, matrix, velocity_gradient, failure, &
-                             iterations, status, message, zeta_over_omega)
+                             iterations, status, message, zeta_over_omega, active)
     type(sph_options_t), intent(in) :: opt
     type(cell_grid_t), intent(in) :: grid
     integer, intent(in) :: n
@@ -75,7 +75,10 @@ contains
     !> With it: zeta_a / Omega_a of the kernel-softened self-gravity (Price &
     !> Monaghan 2007, eq. 26; see gravity_zeta), zero for frozen particles.
     real(dp), intent(out), optional :: zeta_over_omega(:)
-    integer :: a, most_iterations, slot, b, axis
+    !> With it, only particles 1..active are solved; the others (a halo of
+    !> copies owned by another process) are neighbours only and keep their values.
+    integer, intent(in), optional :: active
+    integer :: a, most_iterations, slot, b, axis, solved
     character(len=160) :: text
     real(dp) :: no_zeta(1)
     logical :: want_zeta
@@ -99,15 +102,17 @@ contains
     end do
     !$omp end parallel do
     want_zeta = present(zeta_over_omega)
+    solved = n
+    if (present(active)) solved = active
     !$omp parallel default(shared) reduction(max:most_iterations)
     if (want_zeta) then
-      call density_worker(opt, grid, n, x, v, mass, weight, frozen, h, rho, omega, kappa, &
-                          divv, shear2, matrix, velocity_gradient, failure, most_iterations, &
-                          .true., zeta_over_omega)
+      call density_worker(opt, grid, n, solved, x, v, mass, weight, frozen, h, rho, omega, &
+                          kappa, divv, shear2, matrix, velocity_gradient, failure, &
+                          most_iterations, .true., zeta_over_omega)
     else
-      call density_worker(opt, grid, n, x, v, mass, weight, frozen, h, rho, omega, kappa, &
-                          divv, shear2, matrix, velocity_gradient, failure, most_iterations, &
-                          .false., no_zeta)
+      call density_worker(opt, grid, n, solved, x, v, mass, weight, frozen, h, rho, omega, &
+                          kappa, divv, shear2, matrix, velocity_gradient, failure, &
+                          most_iterations, .false., no_zeta)
     end if
     !$omp end parallel
     iterations = most_iterations
@@ -136,12 +141,13 @@ contains
     end do
   end subroutine compute_density
 
-  subroutine density_worker(opt, grid, n, x, v, mass, weight, frozen, h, rho, omega, kappa, &
-                            divv, shear2, matrix, velocity_gradient, failure, most_iterations, &
-                            want_zeta, zeta_over_omega)
+  subroutine density_worker(opt, grid, n, solved, x, v, mass, weight, frozen, h, rho, omega, &
+                            kappa, divv, shear2, matrix, velocity_gradient, failure, &
+                            most_iterations, want_zeta, zeta_over_omega)
     type(sph_options_t), intent(in) :: opt
     type(cell_grid_t), intent(in) :: grid
     integer, intent(in) :: n
+    integer, intent(in) :: solved   !< particles 1..solved are solved, the rest are neighbours
     real(dp), intent(in) :: x(:, :), v(:, :), mass(:), weight(:)
     integer, intent(in) :: frozen(:)
     real(dp), intent(inout) :: h(:), rho(:), omega(:)
@@ -167,6 +173,7 @@ contains
     do visit = 1, n
       a = grid%visit(visit)
       failure(a) = FAIL_NONE
+      if (a > solved) cycle
       if (want_zeta) zeta_over_omega(a) = 0.0_dp
       if (frozen(a) /= 0) then
         divv(a) = 0.0_dp

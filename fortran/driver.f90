@@ -5,8 +5,8 @@ module sph_driver
   use sph_kinds, only: dp
   use sph_errors, only: SPH_OK, SPH_ERR_INPUT, set_error
   use sph_config, only: sph_options_t, validate_options, PHYSICS_NEWTONIAN
-  use sph_step, only: particle_state_t, step_info_t, check_state, evaluate_derivatives, &
-                      advance, evaluate_part, accrete_gas
+  use sph_step, only: particle_state_t, step_info_t, halo_exchanger_t, check_state, &
+                      evaluate_derivatives, advance, evaluate_part, accrete_gas
   use sph_point_masses, only: sink_state_t, check_sinks
   use sph_sr_step, only: sr_initialise, sr_advance, sr_rates
   use sph_threads, only: team_t, enter_team, leave_team
@@ -44,7 +44,7 @@ contains
                                 pressure, sound_speed, alpha, alpha_u, divv, potential, frozen, &
                                 ns, sink_x, sink_v, sink_acc, sink_spin, sink_torque, &
                                 sink_mass, sink_radius, sink_softening, sink_potential, &
-                                info, status, message)
+                                info, status, message, halo, exchanger)
     integer, intent(in) :: ndim, n, ns
     real(dp), intent(inout), target, contiguous :: x(:, :), v(:, :), acc(:, :)
     real(dp), intent(inout), target, contiguous :: mass(:), u(:), dudt(:), h(:), rho(:), &
@@ -59,6 +59,10 @@ contains
     type(step_info_t), intent(out) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    !> sphcore with MPI: the last `halo` particles are copies owned by other
+    !> processes, and `exchanger` keeps them up to date (sph_step).
+    integer, intent(in), optional :: halo
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
     type(particle_state_t) :: s
     type(team_t) :: team
     type(sink_state_t) :: sinks
@@ -71,13 +75,15 @@ contains
     call require_newtonian(status, message)
     if (status /= SPH_OK) return
     call require_something(n, ns, status, message)
-    if (status /= SPH_OK) return
-    call check_state(active_options, s, status, message)
-    if (status /= SPH_OK) return
-    call check_sinks(active_options, sinks, status, message)
+    if (present(halo)) s%halo = halo
+    if (status == SPH_OK) call check_state(active_options, s, status, message)
+    if (status == SPH_OK) call check_sinks(active_options, sinks, status, message)
+    ! Distributed, a bad particle is on one rank: all must learn of it here.
+    if (present(exchanger)) call exchanger%agree(status, message)
     if (status /= SPH_OK) return
     call enter_team(active_options, n, team)
-    call evaluate_derivatives(active_options, s, sinks, s%v, s%u, info, status, message)
+    call evaluate_derivatives(active_options, s, sinks, s%v, s%u, info, status, message, &
+                              exchanger)
     call leave_team(team)
 
   end subroutine driver_derivatives
@@ -86,7 +92,7 @@ contains
   subroutine driver_step(dt, ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
                          sound_speed, alpha, alpha_u, divv, potential, frozen, ns, sink_x, &
                          sink_v, sink_acc, sink_spin, sink_torque, sink_mass, sink_radius, &
-                         sink_softening, sink_potential, info, status, message)
+                         sink_softening, sink_potential, info, status, message, halo, exchanger)
     real(dp), intent(in) :: dt
     integer, intent(in) :: ndim, n, ns
     real(dp), intent(inout), target, contiguous :: x(:, :), v(:, :), acc(:, :)
@@ -102,6 +108,10 @@ contains
     type(step_info_t), intent(out) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    !> sphcore with MPI: the last `halo` particles are copies owned by other
+    !> processes, and `exchanger` keeps them up to date (sph_step).
+    integer, intent(in), optional :: halo
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
     type(particle_state_t) :: s
     type(team_t) :: team
     type(sink_state_t) :: sinks
@@ -114,9 +124,11 @@ contains
     call require_newtonian(status, message)
     if (status /= SPH_OK) return
     call require_something(n, ns, status, message)
+    if (present(exchanger)) call exchanger%agree(status, message)
     if (status /= SPH_OK) return
+    if (present(halo)) s%halo = halo
     call enter_team(active_options, n, team)
-    call advance(active_options, s, sinks, dt, info, status, message)
+    call advance(active_options, s, sinks, dt, info, status, message, exchanger)
     call leave_team(team)
   end subroutine driver_step
 

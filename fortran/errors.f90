@@ -20,6 +20,9 @@ module sph_errors
   integer, parameter, public :: SPH_ERR_GEOMETRY = 5
   !> Memory could not be allocated.
   integer, parameter, public :: SPH_ERR_MEMORY = 6
+  !> sphcore with MPI: a process's halo turned out thinner than the step
+  !> needed (the step is redone with a thicker one; never an end state).
+  integer, parameter, public :: SPH_ERR_HALO = 7
 
   !> Length of the message buffer shared with the API.
   integer, parameter, public :: MESSAGE_LEN = 256

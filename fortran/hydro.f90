@@ -72,7 +72,7 @@ contains
   subroutine compute_forces(opt, grid, n, x, v, mass, weight, u, h, rho, omega, kappa, &
                             matrix, velocity_gradient, pressure, sound_speed, alpha, &
                             alpha_u, divv, frozen, acc, dudt, signal_speed, laplacian_u, &
-                            sign_ratio)
+                            sign_ratio, active)
     type(sph_options_t), intent(in) :: opt
     type(cell_grid_t), intent(in) :: grid
     integer, intent(in) :: n
@@ -80,9 +80,12 @@ contains
     real(dp), intent(in) :: kappa(:), matrix(:, :), velocity_gradient(:, :)
     real(dp), intent(in) :: pressure(:), sound_speed(:), alpha(:), alpha_u(:), divv(:)
     integer, intent(in) :: frozen(:)
-    real(dp), intent(out) :: acc(:, :), dudt(:), signal_speed(:), laplacian_u(:), sign_ratio(:)
+    real(dp), intent(inout) :: acc(:, :), dudt(:), signal_speed(:), laplacian_u(:), sign_ratio(:)
+    !> With it, forces act on particles 1..active only; the others (a halo of
+    !> copies owned by another process) are neighbours and keep their values.
+    integer, intent(in), optional :: active
 
-    integer :: slot, b, i
+    integer :: slot, b, i, moved
 
     ! Allocated once for the largest N seen (never inside the loops).
     if (allocated(packed)) then
@@ -112,6 +115,8 @@ contains
     end do
     !$omp end parallel do
 
+    moved = n
+    if (present(active)) moved = active
     !$omp parallel default(shared)
     call force_worker()
     !$omp end parallel
@@ -126,6 +131,7 @@ contains
       !$omp do schedule(dynamic, 32)
       do visit = 1, n
         a = grid%visit(visit)
+        if (a > moved) cycle
         if (frozen(a) /= 0) then
           acc(:, a) = 0.0_dp
           dudt(a) = 0.0_dp

@@ -62,6 +62,20 @@ module sph_neighbours
     real(dp) :: h_max = 0.0_dp             !< largest h of all particles
   end type cell_grid_t
 
+  !> The extent of the whole particle set, for a grid built over part of it
+  !> (one rank's particles and their halo): with the bounds of the open axes
+  !> and the total count of the whole set, the cells are those that the
+  !> whole set would have, so every neighbour list, and with it every sum,
+  !> comes out in the same order as in one process.
+  type, public :: grid_frame_t
+    logical :: given = .false.
+    real(dp) :: lower(3) = 0.0_dp   !< smallest coordinate of the whole set (open axes)
+    real(dp) :: upper(3) = 0.0_dp   !< largest coordinate of the whole set (open axes)
+    integer :: count = 0            !< particles in the whole set
+    real(dp) :: h_min = 0.0_dp      !< smallest and largest h of the whole set
+    real(dp) :: h_max = 0.0_dp
+  end type grid_frame_t
+
   !> Neighbours found by one query: index, mirror flags, r_a - r_b and |r_a - r_b|.
   type, public :: neighbour_list_t
     integer :: count = 0
@@ -116,7 +130,9 @@ contains
   !> Bin particles into cells of size at least `min_cell_size` on each axis.
   !> With `h`, also record the largest smoothing length per cell, which
   !> lets pair searches (r < R max(h_a, h_b)) skip cells early.
-  subroutine build_grid(grid, opt, n, x, min_cell_size, status, message, h, support)
+  !> With `frame` (a part of a larger set, see grid_frame_t), the cells are
+  !> those of the whole set.
+  subroutine build_grid(grid, opt, n, x, min_cell_size, status, message, h, support, frame)
     type(cell_grid_t), intent(inout) :: grid
     type(sph_options_t), intent(in) :: opt
     integer, intent(in) :: n
@@ -124,12 +140,15 @@ contains
     real(dp), intent(in) :: min_cell_size
     real(dp), intent(in), optional :: h(:)
     real(dp), intent(in), optional :: support   !< kernel support in units of h, with h
+    type(grid_frame_t), intent(in), optional :: frame
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     integer :: axis, i, c, ntotal, alloc_stat
     integer :: cell_coord(3)
     real(dp) :: extent(3), cell_target, xmin, xmax
     integer(kind=8) :: ncells_wanted
+    integer :: count_total
+    logical :: framed
 
     status = SPH_OK
     message = ''
@@ -137,6 +156,10 @@ contains
     grid%periodic = .false.
     grid%mirror = .false.
     grid%ncell = 1
+    framed = .false.
+    if (present(frame)) framed = frame%given
+    count_total = n
+    if (framed) count_total = frame%count
     do axis = 1, opt%ndim
       grid%periodic(axis) = opt%boundary(axis) == BOUNDARY_PERIODIC
       grid%mirror(axis) = opt%boundary(axis) == BOUNDARY_MIRROR
@@ -145,6 +168,13 @@ contains
         grid%upper(axis) = opt%upper(axis)
         grid%origin(axis) = opt%lower(axis)
         extent(axis) = opt%upper(axis) - opt%lower(axis)
+      else if (framed) then
+        xmin = frame%lower(axis)
+        xmax = frame%upper(axis)
+        grid%lower(axis) = xmin
+        grid%upper(axis) = xmax
+        grid%origin(axis) = xmin
+        extent(axis) = max(xmax - xmin, tiny(1.0_dp))
       else
         xmin = minval(x(axis, 1:n))
         xmax = maxval(x(axis, 1:n))
@@ -164,7 +194,7 @@ contains
         grid%ncell(axis) = max(1, int(min(extent(axis)/cell_target, 1.0e9_dp)))
         ncells_wanted = ncells_wanted*grid%ncell(axis)
       end do
-      if (ncells_wanted <= int(max_cells_per_particle, 8)*max(n, 1) + 27) exit
+      if (ncells_wanted <= int(max_cells_per_particle, 8)*max(count_total, 1) + 27) exit
       cell_target = cell_target*1.25_dp
     end do
     do axis = 1, 3
@@ -267,6 +297,7 @@ contains
       end do
       !$omp end parallel do
       grid%h_max = maxval(h(1:n))
+      if (framed) grid%h_max = max(grid%h_max, frame%h_max)
       if (present(support)) then
         call ensure_size(grid%reach_squared, n, alloc_stat)
         if (alloc_stat /= 0) then
@@ -733,7 +764,12 @@ contains
     do axis = 1, ndim
       reach = ceiling(search_radius*grid%inverse_cell_size(axis))
       if (grid%periodic(axis)) then
-        if (2*reach + 1 >= grid%ncell(axis)) then
+        ! Whether the search spans the whole axis decides the order of the
+        ! cells and how separations are wrapped, so it follows `radius`
+        ! (in pair mode from h_self and the largest h of the whole set),
+        ! not the local reach map: a grid over part of the set (one rank
+        ! and its halo) then lists neighbours in the same order.
+        if (2*ceiling(radius*grid%inverse_cell_size(axis)) + 1 >= grid%ncell(axis)) then
           whole_axis(axis) = .true.
           first(axis) = 0
           last(axis) = grid%ncell(axis) - 1

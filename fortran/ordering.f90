@@ -10,7 +10,7 @@ module sph_ordering
   implicit none
   private
 
-  public :: morton_order
+  public :: morton_order, morton_keys_in, merge_sort
 
 contains
 
@@ -28,32 +28,48 @@ contains
     call merge_sort(n, keys, order)
   end subroutine morton_order
 
-  !> Bit b of axis k goes to bit ndim*b + k - 1 of the key (52, 31 or 21
-  !> bits per axis in 1, 2 or 3 dimensions: at most 63 bits).
+  !> Keys over the bounding box of the positions themselves.
   pure subroutine morton_keys(ndim, n, x, keys)
     integer, intent(in) :: ndim, n
     real(dp), intent(in) :: x(:, :)
     integer(i8), intent(out) :: keys(:)
-    integer, parameter :: bits(3) = [52, 31, 21]
-    real(dp) :: lower(3), extent(3), cells
-    integer(i8) :: quantised
-    integer :: a, axis, b
+    real(dp) :: lower(3), extent(3)
+    integer :: axis
 
-    cells = 2.0_dp**bits(ndim)
+    lower = 0.0_dp
+    extent = 1.0_dp
     do axis = 1, ndim
       lower(axis) = minval(x(axis, 1:n))
       extent(axis) = max(maxval(x(axis, 1:n)) - lower(axis), tiny(1.0_dp))
     end do
+    call morton_keys_in(ndim, n, x, lower, extent, keys)
+  end subroutine morton_keys
+
+  !> Keys over the box lower .. lower + extent (positions outside it take
+  !> the key of the nearest face).  Bit b of axis k goes to bit
+  !> ndim*b + k - 1 of the key (52, 31 or 21 bits per axis in 1, 2 or 3
+  !> dimensions: at most 63 bits).
+  pure subroutine morton_keys_in(ndim, n, x, lower, extent, keys)
+    integer, intent(in) :: ndim, n
+    real(dp), intent(in) :: x(:, :), lower(3), extent(3)
+    integer(i8), intent(out) :: keys(:)
+    integer, parameter :: bits(3) = [52, 31, 21]
+    real(dp) :: cells
+    integer(i8) :: quantised
+    integer :: a, axis, b
+
+    cells = 2.0_dp**bits(ndim)
     keys(1:n) = 0_i8
     do a = 1, n
       do axis = 1, ndim
-        quantised = int(min((x(axis, a) - lower(axis))/extent(axis)*cells, cells - 1.0_dp), i8)
+        quantised = int(max(0.0_dp, min((x(axis, a) - lower(axis))/extent(axis)*cells, &
+                                         cells - 1.0_dp)), i8)
         do b = 0, bits(ndim) - 1
           if (btest(quantised, b)) keys(a) = ibset(keys(a), ndim*b + axis - 1)
         end do
       end do
     end do
-  end subroutine morton_keys
+  end subroutine morton_keys_in
 
   !> Stable bottom-up merge sort of order(1:n) by keys(order(:)).
   subroutine merge_sort(n, keys, order)

@@ -12,8 +12,8 @@ module sph_step
                         VOLUME_PRESSURE, GRADIENT_MATRIX, RECONSTRUCTION_NONE, &
                         SELF_GRAVITY_NONE, SOFTENING_KERNEL
   use sph_kernels, only: kernel_support
-  use sph_neighbours, only: cell_grid_t, neighbour_list_t, build_grid, check_search_radius, &
-                            find_neighbours, reserve_list, wrap_periodic
+  use sph_neighbours, only: cell_grid_t, grid_frame_t, neighbour_list_t, build_grid, &
+                            check_search_radius, find_neighbours, reserve_list, wrap_periodic
   use sph_density, only: compute_density
   use sph_hydro, only: compute_forces
   use sph_eos, only: ideal_gas
@@ -28,6 +28,10 @@ module sph_step
   !> Particle state as seen by the integrator (all arrays belong to the caller).
   type, public :: particle_state_t
     integer :: n = 0
+    !> The last `halo` of the n particles are copies of particles that another
+    !> process owns (sphcore with MPI): neighbours of the others, drifted with
+    !> them, but their density, forces and switches are that process's work.
+    integer :: halo = 0
     real(dp), pointer, contiguous :: x(:, :) => null(), v(:, :) => null(), acc(:, :) => null()
     real(dp), pointer, contiguous :: mass(:) => null(), u(:) => null(), dudt(:) => null()
     real(dp), pointer, contiguous :: h(:) => null(), rho(:) => null(), omega(:) => null()
@@ -66,7 +70,52 @@ module sph_step
     real(dp), allocatable :: sink_v_half(:, :)
   end type workspace_t
 
-  type(workspace_t), save :: work
+  type(workspace_t), save, target :: work
+
+  !> What a distributed driver (sphcore with MPI, fortran/mpi_domain.f90)
+  !> does at the two points of a derivative evaluation where the processes
+  !> must agree.  The core itself knows nothing of processes.
+  type, abstract, public :: halo_exchanger_t
+  contains
+    !> The frame of the whole particle set (its bounds, count and smallest
+    !> and largest h) for a grid over this process's particles and halo.
+    procedure(frame_hook), deferred :: frame
+    !> After the density pass: the owners' new h, rho, Omega, P, c_s, div v
+    !> and the per-particle work fields to their halo copies.
+    procedure(values_hook), deferred :: exchange_values
+    !> Every process learns the first failure of any (status and message),
+    !> so that all of them return from the same point.
+    procedure(agree_hook), deferred :: agree
+  end type halo_exchanger_t
+
+  abstract interface
+    subroutine frame_hook(self, opt, s, frame, status, message)
+      import :: halo_exchanger_t, sph_options_t, particle_state_t, grid_frame_t
+      class(halo_exchanger_t), intent(inout) :: self
+      type(sph_options_t), intent(in) :: opt
+      type(particle_state_t), intent(in) :: s
+      type(grid_frame_t), intent(out) :: frame
+      integer, intent(out) :: status
+      character(len=*), intent(out) :: message
+    end subroutine frame_hook
+    subroutine values_hook(self, opt, s, fields, status, message)
+      import :: halo_exchanger_t, sph_options_t, particle_state_t, dp
+      class(halo_exchanger_t), intent(inout) :: self
+      type(sph_options_t), intent(in) :: opt
+      type(particle_state_t), intent(inout) :: s
+      !> kappa, then the columns of C and of the velocity gradient where kept
+      !> per particle: fields(k, a) for particle a.
+      real(dp), intent(inout) :: fields(:, :)
+      integer, intent(out) :: status
+      character(len=*), intent(out) :: message
+    end subroutine values_hook
+    subroutine agree_hook(self, status, message)
+      import :: halo_exchanger_t
+      class(halo_exchanger_t), intent(inout) :: self
+      integer, intent(inout) :: status
+      character(len=*), intent(inout) :: message
+    end subroutine agree_hook
+  end interface
 
   !> Cell side of the neighbour grids as a fraction of the search radius of
   !> the smallest h.  Smaller cells fit the search sphere more tightly but
@@ -138,7 +187,9 @@ contains
 
   !> Density (h-rho), equation of state and forces for the current state,
   !> with velocities `v` and energies `u` that may be predicted values.
-  subroutine evaluate_derivatives(opt, s, sinks, v, u, info, status, message)
+  !> With `exchanger`, s holds one process's particles and their halo (see
+  !> particle_state_t%halo and halo_exchanger_t).
+  subroutine evaluate_derivatives(opt, s, sinks, v, u, info, status, message, exchanger)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
     type(sink_state_t), intent(inout) :: sinks
@@ -146,8 +197,10 @@ contains
     type(step_info_t), intent(out) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
     real(dp) :: support, h_max
-    integer :: a, first_bad
+    integer :: a, first_bad, active
+    type(grid_frame_t) :: frame
 
     call ensure_workspace(opt, s%n, sinks%n, status, message)
     if (status /= SPH_OK) return
@@ -161,45 +214,60 @@ contains
       return
     end if
     support = kernel_support(opt%kernel)
+    active = s%n - s%halo
+    call whole_set_frame()
+    if (status /= SPH_OK) return
     ! Cells of cell_fraction of the density search radius of the smallest h:
     ! a query visits about (2 R h / cell + 1)^(D-1) rows of cells.
-    call build_grid(work%grid, opt, s%n, s%x, cell_fraction*support*1.1_dp*minval(s%h(1:s%n)), &
-                    status, message)
-    if (status /= SPH_OK) return
+    ! Up to the halo exchange a failure ends this block, so that with an
+    ! exchanger every process reaches the exchange (and learns of it).
+    local_part: block
+      call build_grid(work%grid, opt, s%n, s%x, cell_fraction*support*1.1_dp*frame%h_min, &
+                      status, message, frame=frame)
+      if (status /= SPH_OK) exit local_part
 
-    if (opt%volume == VOLUME_PRESSURE) then
-      call pressure_weights(opt, s, u, info, status, message)
+      if (opt%volume == VOLUME_PRESSURE) then
+        call pressure_weights(opt, s, u, info, status, message)
+        if (status /= SPH_OK) exit local_part
+        call density_pass(work%volume_weight)
+      else
+        call density_pass(s%mass)
+      end if
+      if (status /= SPH_OK) exit local_part
+
+      ! The first particle (lowest index) with a bad u, whatever the threads.
+      first_bad = huge(1)
+      !$omp parallel do schedule(static) reduction(min:first_bad)
+      do a = 1, active
+        if (u(a) < 0.0_dp .or. .not. ieee_is_finite(u(a))) first_bad = min(first_bad, a)
+      end do
+      !$omp end parallel do
+      if (first_bad /= huge(1)) then
+        write (message, '(a,i0,a)') 'particle ', first_bad, &
+          ': internal energy became negative or non-finite (time step too large?)'
+        status = SPH_ERR_STATE
+        exit local_part
+      end if
+      !$omp parallel do schedule(static)
+      do a = 1, s%n
+        call ideal_gas(opt%gamma, s%rho(a), u(a), s%pressure(a), s%sound_speed(a))
+      end do
+      !$omp end parallel do
+    end block local_part
+    if (present(exchanger)) then
+      call exchanger%agree(status, message)
       if (status /= SPH_OK) return
-      call density_pass(work%volume_weight)
-    else
-      call density_pass(s%mass)
+      call exchange_halo_values()
     end if
     if (status /= SPH_OK) return
-
-    ! The first particle (lowest index) with a bad u, whatever the threads.
-    first_bad = huge(1)
-    !$omp parallel do schedule(static) reduction(min:first_bad)
-    do a = 1, s%n
-      if (u(a) < 0.0_dp .or. .not. ieee_is_finite(u(a))) first_bad = min(first_bad, a)
-    end do
-    !$omp end parallel do
-    if (first_bad /= huge(1)) then
-      write (message, '(a,i0,a)') 'particle ', first_bad, &
-        ': internal energy became negative or non-finite (time step too large?)'
-      status = SPH_ERR_STATE
-      return
-    end if
-    !$omp parallel do schedule(static)
-    do a = 1, s%n
-      call ideal_gas(opt%gamma, s%rho(a), u(a), s%pressure(a), s%sound_speed(a))
-    end do
-    !$omp end parallel do
 
     ! Rebuild with the converged h for the pair search of the force loop.
-    call build_grid(work%grid, opt, s%n, s%x, cell_fraction*support*minval(s%h(1:s%n)), &
-                    status, message, s%h, support)
+    call whole_set_frame()
     if (status /= SPH_OK) return
-    h_max = maxval(s%h(1:s%n))
+    call build_grid(work%grid, opt, s%n, s%x, cell_fraction*support*frame%h_min, &
+                    status, message, s%h, support, frame=frame)
+    if (status /= SPH_OK) return
+    h_max = frame%h_max
     call check_search_radius(work%grid, support*h_max, status, message)
     if (status /= SPH_OK) return
     if (opt%volume == VOLUME_PRESSURE) then
@@ -221,6 +289,43 @@ contains
 
   contains
 
+    !> The frame of the grids: from the exchanger, or that of s itself.
+    subroutine whole_set_frame()
+      if (present(exchanger)) then
+        call exchanger%frame(opt, s, frame, status, message)
+      else
+        status = SPH_OK
+        frame%given = .false.
+        frame%count = s%n
+        frame%h_min = minval(s%h(1:s%n))
+        frame%h_max = maxval(s%h(1:s%n))
+      end if
+    end subroutine whole_set_frame
+
+    !> kappa, C and the velocity gradient (where kept per particle) travel
+    !> together with the fields of s.
+    subroutine exchange_halo_values()
+      real(dp), allocatable :: fields(:, :)
+      integer :: matrix_rows, gradient_rows, k
+      matrix_rows = 0
+      if (size(work%matrix, 2) == s%n) matrix_rows = size(work%matrix, 1)
+      gradient_rows = 0
+      if (size(work%velocity_gradient, 2) == s%n) gradient_rows = size(work%velocity_gradient, 1)
+      allocate (fields(1 + matrix_rows + gradient_rows, s%n))
+      fields(1, :) = work%kappa(1:s%n)
+      k = 1
+      if (matrix_rows > 0) fields(k + 1:k + matrix_rows, :) = work%matrix(:, 1:s%n)
+      k = k + matrix_rows
+      if (gradient_rows > 0) fields(k + 1:k + gradient_rows, :) = work%velocity_gradient(:, 1:s%n)
+      call exchanger%exchange_values(opt, s, fields, status, message)
+      if (status /= SPH_OK) return
+      work%kappa(1:s%n) = fields(1, :)
+      k = 1
+      if (matrix_rows > 0) work%matrix(:, 1:s%n) = fields(k + 1:k + matrix_rows, :)
+      k = k + matrix_rows
+      if (gradient_rows > 0) work%velocity_gradient(:, 1:s%n) = fields(k + 1:k + gradient_rows, :)
+    end subroutine exchange_halo_values
+
     !> Density with volume weights X (the masses for standard volumes), and
     !> zeta / Omega for kernel-softened self-gravity.
     subroutine density_pass(weight)
@@ -229,12 +334,12 @@ contains
         call compute_density(opt, work%grid, s%n, s%x, v, s%mass, weight, s%frozen, s%h, &
                              s%rho, s%omega, work%kappa, s%divv, work%shear2, work%matrix, &
                              work%velocity_gradient, work%failure, info%h_iterations, &
-                             status, message, work%zeta)
+                             status, message, work%zeta, active=active)
       else
         call compute_density(opt, work%grid, s%n, s%x, v, s%mass, weight, s%frozen, s%h, &
                              s%rho, s%omega, work%kappa, s%divv, work%shear2, work%matrix, &
                              work%velocity_gradient, work%failure, info%h_iterations, &
-                             status, message)
+                             status, message, active=active)
       end if
     end subroutine density_pass
 
@@ -244,7 +349,7 @@ contains
                           s%omega, work%kappa, work%matrix, work%velocity_gradient, &
                           s%pressure, s%sound_speed, s%alpha, s%alpha_u, s%divv, s%frozen, &
                           s%acc, s%dudt, work%signal_speed, work%laplacian_u, &
-                          work%sign_ratio)
+                          work%sign_ratio, active)
     end subroutine force_pass
   end subroutine evaluate_derivatives
 
@@ -517,7 +622,7 @@ contains
     dt_force = huge(1.0_dp)
     ! min is exact and associative: the same result for any thread count.
     !$omp parallel do schedule(static) private(acc_norm) reduction(min:dt_courant, dt_force)
-    do a = 1, s%n
+    do a = 1, s%n - s%halo
       if (s%frozen(a) /= 0) cycle
       if (work%signal_speed(a) > 0.0_dp) &
         dt_courant = min(dt_courant, opt%courant*s%h(a)/work%signal_speed(a))
@@ -548,7 +653,10 @@ contains
   !> (Price et al. 2018, eqs. 69-72); the second kick then corrects them.
   !> On return acc and dudt belong to the new state, and the switches have
   !> been advanced.
-  subroutine advance(opt, s, sinks, dt, info, status, message)
+  !> With `exchanger`, s holds one process's particles and their halo: the
+  !> halo drifts with the rest (bit for bit as its owners do), the density
+  !> and forces are those of the owned particles.
+  subroutine advance(opt, s, sinks, dt, info, status, message, exchanger)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
     type(sink_state_t), intent(inout) :: sinks
@@ -556,11 +664,12 @@ contains
     type(step_info_t), intent(out) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
     integer :: a, nd, first_bad
 
     call check_time_step(opt, dt, status, message)
-    if (status /= SPH_OK) return
-    call ensure_workspace(opt, s%n, sinks%n, status, message)
+    if (status == SPH_OK) call ensure_workspace(opt, s%n, sinks%n, status, message)
+    if (present(exchanger)) call exchanger%agree(status, message)
     if (status /= SPH_OK) return
     nd = opt%ndim
     ! Sinks: the same kick and drift (they feel gravity only); the couple of
@@ -613,7 +722,8 @@ contains
       end do
       !$omp end parallel do
     end if
-    call evaluate_derivatives(opt, s, sinks, work%v_pred, work%u_pred, info, status, message)
+    call evaluate_derivatives(opt, s, sinks, work%v_pred, work%u_pred, info, status, message, &
+                              exchanger)
     if (status /= SPH_OK) return
     do a = 1, sinks%n
       sinks%v(1:nd, a) = work%sink_v_half(1:nd, a) + 0.5_dp*dt*sinks%acc(1:nd, a)
@@ -622,7 +732,7 @@ contains
     ! The first particle (lowest index) with a negative u, whatever the threads.
     first_bad = huge(1)
     !$omp parallel do schedule(static) reduction(min:first_bad)
-    do a = 1, s%n
+    do a = 1, s%n - s%halo
       if (s%frozen(a) /= 0) cycle
       s%v(1:nd, a) = work%v_half(1:nd, a) + 0.5_dp*dt*s%acc(1:nd, a)
       s%u(a) = work%u_half(a) + 0.5_dp*dt*s%dudt(a)
@@ -682,7 +792,7 @@ contains
 
     !$omp parallel do schedule(static) &
     !$omp private(tau, source, rate, equilibrium, limiter, div_term, ddivv_dt, a_cd, alpha_local)
-    do a = 1, s%n
+    do a = 1, s%n - s%halo
       if (s%frozen(a) /= 0) cycle
       select case (opt%av_switch)
       case (AV_SWITCH_MORRIS_MONAGHAN)
