@@ -18,6 +18,8 @@ py = import('python').find_installation(pure: false)
 py_dep = py.dependency()
 openmp_dep = dependency('openmp')
 hdf5_dep = dependency('hdf5', language: 'fortran')
+# Only sphcore links MPI (OpenMPI from Debian: libopenmpi-dev, openmpi-bin).
+mpi_dep = dependency('mpi', language: 'fortran')
 
 # Optimise, but never with -ffast-math: the core checks for NaN and must give
 # the same bits for any thread count.  -fno-trapping-math changes no value
@@ -128,9 +130,9 @@ install_subdir('cases', install_dir: py.get_install_dir() / 'sphbench')
 # -fno-backtrace: an input error ends with a message and exit status 2, not a
 # run-time backtrace (gfortran prints one on ERROR STOP by default).
 executable('sphcore',
-  files('fortran/io_hdf5.f90', 'fortran/sphcore.f90'),
+  files('fortran/io_hdf5.f90', 'fortran/mpi_domain.f90', 'fortran/sphcore.f90'),
   link_with: core_lib,
-  dependencies: [openmp_dep, hdf5_dep],
+  dependencies: [openmp_dep, hdf5_dep, mpi_dep],
   fortran_args: fortran_args + fc.get_supported_arguments('-fno-backtrace'),
   link_language: 'fortran',
   install: true,

@@ -723,7 +723,7 @@ program sphcore
   use, intrinsic :: iso_fortran_env, only: output_unit, error_unit, int64
   use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
   use sph_kinds, only: dp, i8
-  use sph_errors, only: SPH_OK, SPH_ERR_INPUT, SPH_ERR_STATE, SPH_ERR_GEOMETRY
+  use sph_errors, only: SPH_OK, SPH_ERR_INPUT, SPH_ERR_STATE, SPH_ERR_GEOMETRY, SPH_ERR_HALO
   use sph_config, only: sph_options_t, PHYSICS_SPECIAL_RELATIVISTIC, PHYSICS_GENERAL_RELATIVISTIC
   use sph_step, only: step_info_t
   use sph_sr_step, only: background_metric
@@ -735,12 +735,20 @@ program sphcore
   use sphcore_setup, only: run_parameters_t, read_parameters, make_options, &
                            output_parameters, run_signature, signature_changes, PATH_LEN
   use sph_ordering, only: morton_order
+  use mpi_f08, only: MPI_Init, MPI_Finalize, MPI_Initialized, MPI_Abort, MPI_COMM_WORLD, &
+                     MPI_Wtime
+  use sph_mpi_domain, only: domain_t, domain_start, balance, migrate, build_halo, drop_halo, &
+                            gather_state, share_out, global_max, global_min, global_sum, &
+                            reduce_step_info
   !$ use omp_lib, only: omp_get_max_threads
   implicit none
 
   !> Exit codes.
   integer, parameter :: EXIT_RUN_FAILED = 1, EXIT_USAGE = 2
   integer, parameter :: TEXT_LEN = 2048
+  !> Distributed: new key ranges when the slowest rank's step time exceeds
+  !> the mean by this factor (at most every 10 steps).
+  real(dp), parameter :: balance_threshold = 1.2_dp
   !> What limited a step: the Courant, force or gravity (free-fall, sink
   !> orbits) criterion of the core, or landing on an output time or on t_end.
   integer, parameter :: LIMIT_NONE = 0, LIMIT_COURANT = 1, LIMIT_FORCE = 2, &
@@ -751,6 +759,16 @@ program sphcore
   type(run_parameters_t) :: par
   type(sph_options_t) :: opt
   type(snapshot_t), target :: snap
+  !> MPI: the decomposition over the ranks; with more than one rank
+  !> (`distributed`) snap holds this rank's particles, and rank 0 gathers
+  !> all of them into `whole` (in ID order) for logs and snapshots.
+  type(domain_t) :: dom
+  type(snapshot_t), target :: whole
+  type(snapshot_t), pointer :: view
+  logical :: distributed
+  !> The rank's seconds in its steps since the last balancing (the cost).
+  real(dp) :: step_seconds
+  integer :: steps_since_balance
   type(step_info_t) :: info
   character(len=PATH_LEN) :: param_file
   character(len=TEXT_LEN) :: message
@@ -784,6 +802,9 @@ program sphcore
     error stop EXIT_USAGE, quiet=.true.
   end if
 
+  call MPI_Init()
+  call domain_start(dom)
+  ! Every rank reads the same input: an input error ends all of them alike.
   ! ------------------------------------------------------------ input
   call read_parameters(trim(param_file), par, status, message)
   if (status /= SPH_OK) call die(EXIT_USAGE, message)
@@ -879,13 +900,30 @@ program sphcore
   if (relativistic .and. ns > 0) call die(EXIT_USAGE, trim(par%ic_file)//' holds sinks '// &
                                           '(PartType5), which relativistic runs do not support')
 
+  dom%ndim = nd
+  distributed = dom%ranks > 1
+  if (distributed) call refuse_unsupported()
+
   nthreads = 1
   !$ nthreads = omp_get_max_threads()
-  write (output_unit, '(a,i0,a,i0,a,i0,a)') 'sphcore: ', n, ' particles (', &
-    count(snap%frozen /= 0), ' frozen), ndim = ', nd, ', kernel '//trim(par%kernel)//', '// &
-    trim(par%formulation)//', '//trim(par%physics)
-  write (output_unit, '(a,es12.5,a,es12.5,a,i0,a)') 'sphcore: from t = ', snap%time, &
-    ' to t_end = ', t_end, ' with ', nthreads, ' OpenMP thread(s)'
+  if (dom%rank == 0) then
+    write (output_unit, '(a,i0,a,i0,a,i0,a)') 'sphcore: ', n, ' particles (', &
+      count(snap%frozen /= 0), ' frozen), ndim = ', nd, ', kernel '//trim(par%kernel)//', '// &
+      trim(par%formulation)//', '//trim(par%physics)
+    write (output_unit, '(a,es12.5,a,es12.5,a,i0,a,i0,a)') 'sphcore: from t = ', snap%time, &
+      ' to t_end = ', t_end, ' with ', nthreads, ' OpenMP thread(s) on each of ', dom%ranks, &
+      ' MPI rank(s)'
+  end if
+  if (distributed) then
+    ! Rank 0 keeps the header fields for the gathered state; each rank keeps
+    ! a share of the file's particles, then the key ranges are balanced.
+    if (dom%rank == 0) whole = snap
+    call share_out(dom, snap)
+    call balance(dom, opt, snap, 1.0_dp)
+    n = snap%n
+  end if
+  step_seconds = 0.0_dp
+  steps_since_balance = 0
 
   ! ------------------------------------------------------------ start or restart
   call system_clock(clock_start, clock_rate)
@@ -911,6 +949,13 @@ program sphcore
         trim(par%ic_file)//' was written with other values of: '//changed// &
         '; the restarted run will not be the continuation of that run'
     end if
+  else if (distributed) then
+    call distributed_derivatives()
+    steps = 0
+    call gathered_view()
+    energy0 = total_energy()
+    next_output = 0
+    next_snapshot = 0
   else
     if (relativistic) then
       call driver_sr_derivatives(nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, &
@@ -933,6 +978,7 @@ program sphcore
       call die(EXIT_RUN_FAILED, 'initial conditions '//trim(par%ic_file)//': '//message)
     end if
     steps = 0
+    view => snap
     energy0 = total_energy()
     next_output = 0
     next_snapshot = 0
@@ -987,7 +1033,9 @@ program sphcore
       if (.not. ieee_is_finite(dt)) &
         call die(EXIT_RUN_FAILED, 'no finite time step (dt = '//real_text(dt)// &
                  '); is everything at rest?')
-      if (relativistic) then
+      if (distributed) then
+        call distributed_step()
+      else if (relativistic) then
         call driver_sr_step(dt, nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, &
                             snap%dudt, snap%h, snap%rho, snap%omega, snap%pressure, &
                             snap%sound_speed, snap%alpha, snap%alpha_u, snap%divv, &
@@ -1020,7 +1068,8 @@ program sphcore
       if (par%log_every > 0) then
         if (mod(steps, par%log_every) == 0) call log_state()
       end if
-      if (par%reorder_every > 0) then
+      ! Distributed, the memory order is each rank's (and changes no result).
+      if (par%reorder_every > 0 .and. .not. distributed) then
         if (mod(steps, par%reorder_every) == 0) call reorder_particles()
       end if
       if (par%snapshot_every_steps > 0) then
@@ -1041,6 +1090,7 @@ program sphcore
   end if
   call system_clock(clock_end)
   wall = real(clock_end - clock_start, dp)/real(max(clock_rate, 1_int64), dp)
+  call gathered_view()
   energy = total_energy()
   if (par%log_every > 0) then
     if (mod(steps, par%log_every) /= 0) call log_state()
@@ -1049,6 +1099,12 @@ program sphcore
   ! ------------------------------------------------------------ output
   call save_state(trim(par%output_file))
   if (logging) close (log_unit)
+  if (distributed) call report_domain()
+  call gathered_view()
+  if (dom%rank /= 0) then
+    call MPI_Finalize()
+    stop
+  end if
 
   write (text, '(f16.3)') wall
   write (output_unit, '(a,i0,a)') 'sphcore: done: ', steps, ' steps to t = '//real_text(time)// &
@@ -1063,19 +1119,154 @@ program sphcore
       limit_count(LIMIT_OUTPUT), ', t_end ', limit_count(LIMIT_END)
   end if
   if (wall > 0.0_dp) write (output_unit, '(a,es10.3)') 'sphcore: particle updates per second ', &
-    real(count(snap%frozen == 0), dp)*real(sum(limit_count), dp)/wall
+    real(count(view%frozen == 0), dp)*real(sum(limit_count), dp)/wall
   write (output_unit, '(a)') 'sphcore: wrote '//trim(par%output_file)
+  call MPI_Finalize()
 
 contains
 
   !> Print the message to standard error and stop with the exit code.
+  !> With MPI every rank knows the error (an input error, or one that the
+  !> ranks agreed on, sph_mpi_domain%domain_agree): rank 0 prints it, and
+  !> all end with the same exit code.
   subroutine die(code, text)
     integer, intent(in) :: code
     character(len=*), intent(in) :: text
+    logical :: started
     flush (output_unit)
-    write (error_unit, '(a)') 'sphcore: error: '//trim(text)
+    call MPI_Initialized(started)
+    if (.not. started .or. dom%rank == 0) write (error_unit, '(a)') 'sphcore: error: '//trim(text)
+    flush (error_unit)
+    if (started) then
+      if (dom%ranks > 1) call MPI_Abort(MPI_COMM_WORLD, code)
+      call MPI_Finalize()
+    end if
     error stop code, quiet=.true.
   end subroutine die
+
+  !> `view`: all particles, on rank 0 gathered from every rank (in ID order)
+  !> when distributed (a collective call); otherwise this process's own.
+  subroutine gathered_view()
+    view => snap
+    if (.not. distributed) return
+    call gather_state(dom, snap, whole)
+    if (dom%rank == 0) view => whole
+  end subroutine gathered_view
+
+  !> What the distributed core does not do yet: say so instead of running.
+  subroutine refuse_unsupported()
+    character(len=:), allocatable :: what
+    what = ''
+    if (relativistic) what = 'physics = '//trim(par%physics)
+    if (ns > 0) what = 'sinks (PartType5)'
+    if (par%self_gravity /= 'none') what = 'self_gravity = '//trim(par%self_gravity)
+    if (par%external_potential /= 'none') what = 'external_potential = '// &
+                                                 trim(par%external_potential)
+    if (par%volume /= 'mass') what = 'volume = '//trim(par%volume)
+    if (par%accretion_radius > 0.0_dp) what = 'accretion_radius > 0'
+    if (len(what) > 0) call die(EXIT_USAGE, trim(param_file)//': '//what// &
+                                ' is not supported with more than one MPI rank yet')
+  end subroutine refuse_unsupported
+
+  !> The initial derivatives over the ranks (see distributed_step).
+  subroutine distributed_derivatives()
+    type(snapshot_t) :: backup
+    real(dp) :: thicken
+    backup = snap
+    thicken = 1.0_dp
+    do
+      call build_halo(dom, opt, snap, 0.0_dp, thicken)
+      n = snap%n
+      call driver_derivatives(nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, snap%dudt, &
+                              snap%h, snap%rho, snap%omega, snap%pressure, snap%sound_speed, &
+                              snap%alpha, snap%alpha_u, snap%divv, snap%potential, snap%frozen, &
+                              ns, snap%sink_x, snap%sink_v, snap%sink_acc, snap%sink_spin, &
+                              snap%sink_torque, snap%sink_mass, snap%sink_radius, &
+                              snap%sink_softening, snap%sink_potential, info, status, message, &
+                              halo=dom%halo, exchanger=dom)
+      call dom%agree(status, message)
+      if (status /= SPH_ERR_HALO) exit
+      snap = backup
+      thicken = 1.5_dp*thicken
+      dom%redone = dom%redone + 1
+    end do
+    call drop_halo(dom, snap)
+    n = snap%n
+    call reduce_step_info(dom, info)
+    if (status /= SPH_OK) then
+      if (status == SPH_ERR_INPUT .or. status == SPH_ERR_STATE .or. &
+          status == SPH_ERR_GEOMETRY) &
+        call die(EXIT_USAGE, 'initial conditions '//trim(par%ic_file)//': '//message)
+      call die(EXIT_RUN_FAILED, 'initial conditions '//trim(par%ic_file)//': '//message)
+    end if
+  end subroutine distributed_derivatives
+
+  !> One step over the ranks: the halo for this step, the core's step on
+  !> this rank's particles and halo (redone with a thicker halo if it was
+  !> too thin), the time-step limits over all ranks, then every particle to
+  !> the owner of its key, and a new balance of the key ranges when the
+  !> ranks' times differ by more than a fifth.
+  subroutine distributed_step()
+    type(snapshot_t) :: backup
+    real(dp) :: thicken, started, slowest, mean
+    backup = snap
+    thicken = 1.0_dp
+    started = MPI_Wtime()
+    do
+      call build_halo(dom, opt, snap, dt, thicken)
+      n = snap%n
+      call driver_step(dt, nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, snap%dudt, &
+                       snap%h, snap%rho, snap%omega, snap%pressure, snap%sound_speed, &
+                       snap%alpha, snap%alpha_u, snap%divv, snap%potential, snap%frozen, &
+                       ns, snap%sink_x, snap%sink_v, snap%sink_acc, snap%sink_spin, &
+                       snap%sink_torque, snap%sink_mass, snap%sink_radius, snap%sink_softening, &
+                       snap%sink_potential, info, status, message, halo=dom%halo, exchanger=dom)
+      call dom%agree(status, message)
+      if (status /= SPH_ERR_HALO) exit
+      snap = backup
+      thicken = 1.5_dp*thicken
+      dom%redone = dom%redone + 1
+    end do
+    call drop_halo(dom, snap)
+    call reduce_step_info(dom, info)
+    dom%steps = dom%steps + 1
+    step_seconds = step_seconds + (MPI_Wtime() - started)
+    steps_since_balance = steps_since_balance + 1
+    if (status /= SPH_OK) then
+      n = snap%n
+      return
+    end if
+    slowest = global_max(dom, step_seconds)
+    mean = global_mean(step_seconds)
+    if (steps_since_balance >= 10 .and. slowest > balance_threshold*mean) then
+      ! Cost per particle of this rank over the last steps.
+      call balance(dom, opt, snap, step_seconds/max(real(snap%n, dp), 1.0_dp))
+      step_seconds = 0.0_dp
+      steps_since_balance = 0
+    else
+      call migrate(dom, snap)
+    end if
+    n = snap%n
+  end subroutine distributed_step
+
+  real(dp) function global_mean(value)
+    real(dp), intent(in) :: value
+    global_mean = global_sum(dom, value)/dom%ranks
+  end function global_mean
+
+  !> Halo and communication totals of this run (rank 0 prints those of all).
+  subroutine report_domain()
+    real(dp) :: halo_mean, halo_max, bytes_mean, comm_max
+    halo_mean = global_sum(dom, real(dom%halo_received, dp))/dom%ranks/max(dom%steps + 1, 1_i8)
+    halo_max = global_max(dom, real(dom%halo_received, dp))/max(dom%steps + 1, 1_i8)
+    bytes_mean = global_sum(dom, real(dom%bytes_sent, dp))/dom%ranks/max(dom%steps + 1, 1_i8)
+    comm_max = global_max(dom, dom%comm_seconds)
+    if (dom%rank /= 0) return
+    write (output_unit, '(a,i0,a,f0.1,a,f0.1,a,es10.3,a,f0.3,a,i0,a)') 'sphcore: ', dom%ranks, &
+      ' ranks: halo per rank per step mean ', halo_mean, ', largest ', halo_max, &
+      '; bytes sent per rank per step ', bytes_mean, '; communication ', comm_max, &
+      ' s (slowest rank); ', dom%redone, ' steps redone for a thin halo'
+  end subroutine report_domain
 
   subroutine usage(unit)
     integer, intent(in) :: unit
@@ -1121,16 +1312,18 @@ contains
   subroutine save_state(path)
     character(len=*), intent(in) :: path
     type(snapshot_params_t) :: params
-    snap%time = time
-    snap%box_size = par%upper - par%lower
-    snap%restart = restart_data_t(steps=int(steps, i8), dt_courant=info%dt_courant, &
+    call gathered_view()
+    if (dom%rank /= 0) return
+    view%time = time
+    view%box_size = par%upper - par%lower
+    view%restart = restart_data_t(steps=int(steps, i8), dt_courant=info%dt_courant, &
                                   dt_force=info%dt_force, next_output=next_output, &
                                   next_snapshot=next_snapshot, initial_energy=energy0, &
                                   dt_gravity=info%dt_gravity, &
                                   potential_energy=info%potential_energy, &
                                   absorbed=absorbed, signature=run_signature(par))
     call output_parameters(par, steps, params)
-    call write_snapshot(path, snap, params, status, message)
+    call write_snapshot(path, view, params, status, message)
     if (status /= SPH_OK) call die(EXIT_RUN_FAILED, message)
   end subroutine save_state
 
@@ -1264,6 +1457,7 @@ contains
     next_snapshot = next_snapshot + 1
     call save_state(trim(path))
     last_snapshot_step = steps
+    if (dom%rank /= 0) return
     write (output_unit, '(a,i0,a)') 'sphcore: snapshot '//trim(path)//' at step ', steps, &
       ', t = '//real_text(time)
     flush (output_unit)
@@ -1273,7 +1467,7 @@ contains
   subroutine open_log()
     integer :: ios
     character(len=512) :: iomsg
-    logging = len_trim(par%log_file) > 0
+    logging = len_trim(par%log_file) > 0 .and. dom%rank == 0
     if (.not. logging) return
     inquire (file=trim(par%log_file), exist=exists)
     if (par%restart .and. exists) then
@@ -1296,6 +1490,8 @@ contains
   subroutine log_state()
     real(dp) :: mass, momentum(3), angular(3), kinetic, thermal, e
     integer :: k
+    call gathered_view()
+    if (dom%rank /= 0) return
     call conserved(mass, momentum, angular, kinetic, thermal)
     e = kinetic + thermal + info%potential_energy
     if (relativistic) e = total_energy()
@@ -1336,28 +1532,28 @@ contains
     momentum = 0.0_dp
     angular = 0.0_dp
     kinetic = 0.0_dp
-    do a = 1, n
+    do a = 1, view%n
       x = 0.0_dp
       v = 0.0_dp
-      x(1:nd) = snap%x(:, a)
+      x(1:nd) = view%x(:, a)
       ! The momentum per unit mass: S in a relativistic run, v otherwise.
       if (relativistic) then
-        v(1:nd) = snap%momentum(:, a)
+        v(1:nd) = view%momentum(:, a)
       else
-        v(1:nd) = snap%v(:, a)
+        v(1:nd) = view%v(:, a)
       end if
-      mass = mass + snap%mass(a)
-      momentum = momentum + snap%mass(a)*v
-      angular = angular + snap%mass(a)*[x(2)*v(3) - x(3)*v(2), x(3)*v(1) - x(1)*v(3), &
+      mass = mass + view%mass(a)
+      momentum = momentum + view%mass(a)*v
+      angular = angular + view%mass(a)*[x(2)*v(3) - x(3)*v(2), x(3)*v(1) - x(1)*v(3), &
                                         x(1)*v(2) - x(2)*v(1)]
       if (relativistic) then
-        speed = norm2(snap%v(:, a))
-        kinetic = kinetic + snap%mass(a)*(1.0_dp/sqrt((1.0_dp - speed)*(1.0_dp + speed)) - &
+        speed = norm2(view%v(:, a))
+        kinetic = kinetic + view%mass(a)*(1.0_dp/sqrt((1.0_dp - speed)*(1.0_dp + speed)) - &
                                           1.0_dp)
       end if
     end do
-    if (.not. relativistic) kinetic = 0.5_dp*sum(snap%mass*sum(snap%v**2, dim=1))
-    thermal = sum(snap%mass*snap%u)
+    if (.not. relativistic) kinetic = 0.5_dp*sum(view%mass*sum(view%v**2, dim=1))
+    thermal = sum(view%mass*view%u)
     ! What the GR accretion radius removed still counts (Simulation.conserved).
     mass = mass + absorbed(1)
     momentum = momentum + absorbed(3:5)
@@ -1365,13 +1561,13 @@ contains
     do a = 1, ns
       x = 0.0_dp
       v = 0.0_dp
-      x(1:nd) = snap%sink_x(:, a)
-      v(1:nd) = snap%sink_v(:, a)
-      mass = mass + snap%sink_mass(a)
-      momentum = momentum + snap%sink_mass(a)*v
-      angular = angular + snap%sink_mass(a)*[x(2)*v(3) - x(3)*v(2), x(3)*v(1) - x(1)*v(3), &
-                                             x(1)*v(2) - x(2)*v(1)] + snap%sink_spin(:, a)
-      kinetic = kinetic + 0.5_dp*snap%sink_mass(a)*sum(v**2)
+      x(1:nd) = view%sink_x(:, a)
+      v(1:nd) = view%sink_v(:, a)
+      mass = mass + view%sink_mass(a)
+      momentum = momentum + view%sink_mass(a)*v
+      angular = angular + view%sink_mass(a)*[x(2)*v(3) - x(3)*v(2), x(3)*v(1) - x(1)*v(3), &
+                                             x(1)*v(2) - x(2)*v(1)] + view%sink_spin(:, a)
+      kinetic = kinetic + 0.5_dp*view%sink_mass(a)*sum(v**2)
     end do
   end subroutine conserved
 
@@ -1380,10 +1576,10 @@ contains
   !> by the scheme).
   real(dp) function total_energy() result(e)
     if (relativistic) then
-      e = sum(snap%mass*snap%energy) + absorbed(2)
+      e = sum(view%mass*view%energy) + absorbed(2)
     else
-      e = sum(snap%mass*(0.5_dp*sum(snap%v**2, dim=1) + snap%u)) + info%potential_energy
-      if (ns > 0) e = e + 0.5_dp*sum(snap%sink_mass*sum(snap%sink_v**2, dim=1))
+      e = sum(view%mass*(0.5_dp*sum(view%v**2, dim=1) + view%u)) + info%potential_energy
+      if (ns > 0) e = e + 0.5_dp*sum(view%sink_mass*sum(view%sink_v**2, dim=1))
     end if
   end function total_energy
 

@@ -1,0 +1,205 @@
+"""sphcore over MPI ranks (``mpirun -np R sphcore``): the same bits as one process.
+
+Each rank owns the particles of a range of Morton keys and receives a halo
+of the others' particles before each step (fortran/mpi_domain.f90).  The
+central check: for the catalogue's cases in 1D, 2D and 3D, every particle's
+data in the final snapshot, the step count and the logged conserved totals
+are identical for 1 to 4 ranks (oversubscribed on this machine's 2 cores)
+and any number of threads.  What the distributed core does not do yet
+(self-gravity, sinks, pressure volumes, relativistic physics) is refused
+with a message naming it.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from sphbench.cases import catalogue, load_case
+from sphbench.cli import main as sphbench_main
+from sphbench.codes.sphcore import mpirun_command, mpirun_environment
+from test_sphcore import SPHCORE, TIMEOUT, write_namelist
+from test_sphcore_production import STATE_FIELDS, sod
+
+pytestmark = [
+    pytest.mark.skipif(SPHCORE is None, reason="sphcore is not built"),
+    pytest.mark.skipif(shutil.which("mpirun") is None,
+                       reason="mpirun is not installed (Debian: openmpi-bin)"),
+]
+
+#: Cases of the default run: every dimension, open, periodic and mirror
+#: boundaries, frozen particles, uniform gravity, switches, matrix gradients.
+QUICK = {("sod", 1), ("sod", 2), ("sod", 3), ("toro3", 1), ("wall_shock", 3), ("sedov", 2),
+         ("kh_triggered", 2), ("rayleigh_taylor", 2), ("gresho", 2), ("noh", 3),
+         ("shock_bubble", 2), ("sine_advection", 1)}
+
+#: What ranks > 1 refuse, as sphcore names it.
+NOT_DISTRIBUTED = ("physics = ", "sinks", "self_gravity", "external_potential", "volume = ")
+
+
+def run_ranks(param_file: Path, ranks: int | None, threads: int = 1) -> subprocess.CompletedProcess:
+    env = mpirun_environment(dict(os.environ, OMP_NUM_THREADS=str(threads)))
+    return subprocess.run(mpirun_command(SPHCORE, param_file.name, ranks), capture_output=True,
+                          text=True, env=env, cwd=param_file.parent, timeout=TIMEOUT)
+
+
+def final_state(path: Path) -> dict:
+    """The particle fields in ParticleID order, and the restart record."""
+    with h5py.File(path, "r") as f:
+        group = f["PartType0"]
+        order = np.argsort(group["ParticleIDs"][...], kind="stable")
+        state = {name: group[name][...][order] for name in group}
+        state.update({f"RestartData/{k}": v for k, v in f["RestartData"].attrs.items()})
+    return state
+
+
+def assert_identical(got: dict, expected: dict, label: str) -> None:
+    assert set(got) == set(expected), label
+    for name, value in expected.items():
+        if not np.array_equal(got[name], value):
+            difference = np.max(np.abs(np.asarray(got[name], float) - np.asarray(value, float)))
+            pytest.fail(f"{label}: {name} differs from one process (max |diff| {difference:.3e})")
+
+
+def case_params(tmp_path: Path, name: str, dim: int, fraction: float = 0.05) -> Path:
+    """`sphbench ic` for the case (3D at half its resolution), run to
+    `fraction` of its t_end, logging every step."""
+    case = load_case(name)
+    resolution = case.default_resolution(dim) // (2 if dim == 3 else 1)
+    t_end = fraction*float(case.parameters["t_end"])
+    argv = ["ic", name, "--dim", str(dim), "--resolution", str(resolution),
+            "--set", f"t_end={t_end!r}", "--out", str(tmp_path / "ic.h5"),
+            "--namelist", str(tmp_path / "params.nml")]
+    assert sphbench_main(argv) == 0
+    text = (tmp_path / "params.nml").read_text()
+    (tmp_path / "params.nml").write_text(
+        text.replace("\n/\n", "\n  log_every = 1\n  log_file = 'log.csv'\n/\n"))
+    return tmp_path / "params.nml"
+
+
+def run_and_keep(param_file: Path, ranks: int | None, threads: int = 1) -> tuple[dict, str]:
+    """Final state and conserved-quantity log of a run."""
+    result = run_ranks(param_file, ranks, threads)
+    assert result.returncode == 0, f"ranks {ranks}: " + result.stdout[-1500:] + result.stderr[-1500:]
+    directory = param_file.parent
+    final = next(directory.glob("*final.hdf5"))
+    return final_state(final), (directory / "log.csv").read_text()
+
+
+def _catalogue():
+    for case in catalogue():
+        for dim in sorted(case.dims):
+            if not float(case.parameters["t_end"]) > 0.0:
+                continue
+            marks = () if (case.name, dim) in QUICK else (pytest.mark.nightly,)
+            yield pytest.param(case.name, dim, id=f"{case.name}-{dim}d", marks=marks)
+
+
+@pytest.mark.parametrize("name, dim", list(_catalogue()))
+def test_catalogue_case_is_the_same_bits_on_any_number_of_ranks(tmp_path, name, dim):
+    param_file = case_params(tmp_path, name, dim)
+    alone = run_ranks(param_file, None)
+    assert alone.returncode == 0, alone.stderr
+    expected, expected_log = final_state(next(tmp_path.glob("*final.hdf5"))), \
+        (tmp_path / "log.csv").read_text()
+    steps = int(expected["RestartData/Step"])
+    assert steps >= 2, f"{name}: only {steps} step(s); the test needs a few"
+    for ranks in (1, 2, 3, 4):
+        result = run_ranks(param_file, ranks)
+        if ranks > 1 and result.returncode == 2 and "MPI rank" in result.stderr:
+            # Refused up front, naming what is not distributed yet.
+            assert any(what in result.stderr for what in NOT_DISTRIBUTED), result.stderr
+            assert result.stderr.count("sphcore: error:") == 1, result.stderr
+            return
+        assert result.returncode == 0, f"ranks {ranks}: {result.stderr[-2000:]}"
+        got = final_state(next(tmp_path.glob("*final.hdf5")))
+        assert_identical(got, expected, f"{name}-{dim}d on {ranks} ranks")
+        # Totals summed in ID order on rank 0: the same numbers as one process.
+        assert (tmp_path / "log.csv").read_text() == expected_log, f"log on {ranks} ranks"
+
+
+def test_ranks_and_threads_together(tmp_path):
+    """2 ranks x 2 threads and 3 ranks x 1 thread against 1 x 1."""
+    particles, options = sod(3, 24, pairs_per_thread=0.0)
+    from test_sphcore import prepare
+    param_file = prepare(tmp_path, particles, options, 0.02)
+    expected = final_state(_run(param_file, None, 1))
+    for ranks, threads in ((2, 2), (3, 1), (1, 2)):
+        assert_identical(final_state(_run(param_file, ranks, threads)), expected,
+                         f"{ranks} ranks x {threads} threads")
+
+
+def _run(param_file: Path, ranks: int | None, threads: int) -> Path:
+    result = run_ranks(param_file, ranks, threads)
+    assert result.returncode == 0, result.stderr[-2000:]
+    return param_file.parent / "final.hdf5"
+
+
+def test_restart_on_another_number_of_ranks_continues_bit_for_bit(tmp_path):
+    """Snapshots written on 3 ranks, restarted on 2 (and on one process):
+    the end is that of the uninterrupted run on one process."""
+    particles, options = sod(2, 32, av_switch="cullen-dehnen", cond_switch="price2008",
+                             alpha_min=0.05)
+    from test_sphcore import option_entries, prepare
+    prepare(tmp_path, particles, options, 0.1)
+    entries = dict(option_entries(options), ic_file="ic.hdf5", output_file="final.hdf5",
+                   t_end=0.1, snapshot_interval=0.03125, snapshot_prefix="snap")
+    param_file = write_namelist(tmp_path / "run.nml", entries)
+    expected = final_state(_run(param_file, None, 1))
+    final_state(_run(param_file, 3, 1))
+    middle = tmp_path / "snap_0002.hdf5"
+    assert middle.exists()
+    restart = dict(entries, ic_file=middle.name, output_file="restarted.hdf5", restart=True,
+                   snapshot_prefix="again")
+    restart_file = write_namelist(tmp_path / "restart.nml", restart)
+    for ranks in (2, None):
+        result = run_ranks(restart_file, ranks)
+        assert result.returncode == 0, result.stderr[-2000:]
+        assert_identical(final_state(tmp_path / "restarted.hdf5"), expected,
+                         f"restart on {ranks} ranks")
+
+
+def test_input_error_ends_every_rank_with_one_message(tmp_path):
+    param_file = write_namelist(tmp_path / "run.nml", {"ic_file": "missing.hdf5",
+                                                       "output_file": "final.hdf5",
+                                                       "t_end": 0.1})
+    alone = run_ranks(param_file, None)
+    result = run_ranks(param_file, 3)
+    assert alone.returncode == 2 and result.returncode == 2, result.stderr
+    message = [line for line in result.stderr.splitlines() if line.startswith("sphcore: error:")]
+    assert message == [line for line in alone.stderr.splitlines()
+                       if line.startswith("sphcore: error:")]
+
+
+def test_failing_particle_on_one_rank_ends_every_rank(tmp_path):
+    """A non-finite energy in the initial conditions: the exit status and
+    message (naming the particle by its ID) of the single-process run."""
+    particles, options = sod(1, 200)
+    particles.u[90] = np.nan
+    from test_sphcore import prepare
+    param_file = prepare(tmp_path, particles, options, 0.05)
+    alone = run_ranks(param_file, None)
+    assert alone.returncode == 2
+    expected = [line for line in alone.stderr.splitlines() if "error:" in line]
+    assert expected and "particle 91" in expected[0], alone.stderr
+    for ranks in (2, 4):
+        result = run_ranks(param_file, ranks)
+        assert result.returncode == 2, result.stderr
+        assert [line for line in result.stderr.splitlines() if "error:" in line] == expected
+        assert not (tmp_path / "final.hdf5").exists()
+
+
+def test_unsupported_physics_is_refused_by_name(tmp_path):
+    particles, options = sod(1, 100, volume="pressure")
+    from test_sphcore import prepare
+    param_file = prepare(tmp_path, particles, options, 0.01)
+    result = run_ranks(param_file, 2)
+    assert result.returncode == 2
+    assert "volume = pressure is not supported with more than one MPI rank" in result.stderr
+    assert run_ranks(param_file, 1).returncode == 0
