@@ -78,13 +78,16 @@ def _cmd_run(args) -> int:
 def run_case_cli(case, dim, args) -> dict:
     from sphbench.runner import run_case
     overrides = _parse_sets(args.set or [])
+    if getattr(args, "ranks", None) is not None:
+        # MPI ranks are sphcore's: --ranks alone means --code sphcore.
+        args.code = args.code or "sphcore"
     if args.code:
         from sphbench.codes import run_with_code
         if args.snapshot_times:
             raise ValueError("--snapshot-times is for the Python run, not for --code")
         return run_with_code(case, dim, args.code, resolution=args.resolution,
                              overrides=overrides, out_dir=args.out, threads=args.threads,
-                             executable=args.code_path)
+                             executable=args.code_path, ranks=args.ranks)
     return run_case(case, dim, resolution=args.resolution, threads=args.threads,
                     overrides=overrides, out_dir=args.out,
                     snapshot_times=tuple(args.snapshot_times or ()))
@@ -163,8 +166,16 @@ def _tier_units(args):
     if args.jobs < 1:
         raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
     codes, paths = _codes(args)
+    ranks = getattr(args, "ranks", None)
+    if ranks is not None:
+        if ranks < 1:
+            raise ValueError(f"--ranks must be at least 1, got {ranks}")
+        if not codes:
+            codes = ["sphcore"]
+        elif "sphcore" not in codes:
+            raise ValueError("--ranks is for sphcore: add it to --code")
     units = work_units(args.tier, threads=1 if (args.jobs > 1 or args.scheduler) else None,
-                       cases=cases, codes=codes, code_paths=paths)
+                       cases=cases, codes=codes, code_paths=paths, ranks=ranks)
     for code in codes:
         if not any(unit.code_name == code for unit in units):
             raise ValueError(f"{code} can run none of the cases asked for")
@@ -202,7 +213,9 @@ def _print_codes(units) -> None:
     for code in codes:
         if any(unit.code for unit in units if unit.code_name == code):
             count = sum(unit.code_name == code for unit in units)
-            print(f"{count} (case, dim) run by {code}; the cases its adapter cannot run "
+            ranks = next((unit.ranks for unit in units if unit.code_name == code), None)
+            on = f" on {ranks} MPI ranks" if ranks else ""
+            print(f"{count} (case, dim) run by {code}{on}; the cases its adapter cannot run "
                   f"are left out (`sphbench run CASE --code {code}` says why)")
 
 
@@ -429,6 +442,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--code-path", metavar="PATH",
                      help="the code's executable (default: its environment variable, e.g. "
                           "$SPHCORE, else where it is built or on PATH)")
+    run.add_argument("--ranks", type=int, metavar="R",
+                     help="run sphcore on R MPI ranks (mpirun -np R; implies --code sphcore)")
     run.set_defaults(handler=_cmd_run)
 
     scoring = sub.add_parser("score", help="analyse a snapshot written by any code with a "
@@ -480,6 +495,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--code-path", action="append", metavar="[NAME=]PATH",
                        help="a code's executable (repeatable; default: its environment "
                             "variable, e.g. $SPHCORE, else where it is built or on PATH)")
+        p.add_argument("--ranks", type=int, metavar="R",
+                       help="run sphcore's cases on R MPI ranks (mpirun -np R; implies "
+                            "--code sphcore when --code is not given); the cases it does "
+                            "not distribute yet are left out")
 
     suite = sub.add_parser("suite", help="run a tier of the catalogue (no history)")
     add_tier_options(suite)

@@ -54,6 +54,8 @@ class WorkUnit:
     code: str | None = None
     """Run by this code's adapter (sphbench.codes) instead of the Python core."""
     code_path: str | None = None
+    ranks: int | None = None
+    """MPI ranks of a sphcore run (``mpirun -np ranks``); None: sphcore alone."""
 
     @property
     def code_name(self) -> str:
@@ -65,12 +67,15 @@ class WorkUnit:
 
 
 def work_units(tier: str = "quick", threads: int | None = None, cases=None,
-               codes=None, code_paths: dict | None = None) -> list[WorkUnit]:
+               codes=None, code_paths: dict | None = None,
+               ranks: int | None = None) -> list[WorkUnit]:
     """The (case, dim) pairs of ``tier`` for each of ``codes`` (default: the
     core in-process, ``sphbench``); ``cases`` defaults to the whole
     catalogue, of which the quick tier leaves out the nightly-only cases.
     For a code run by an adapter (``code_paths``: its executable, by code
-    name), the (case, dim) pairs the adapter cannot run are left out."""
+    name), the (case, dim) pairs the adapter cannot run are left out.
+    ``ranks``: sphcore's runs go over this many MPI ranks (and leave out
+    what it does not distribute yet)."""
     if tier not in TIERS:
         raise ValueError(f"unknown tier {tier!r}; known: {', '.join(TIERS)}")
     cases = catalogue() if cases is None else cases
@@ -85,9 +90,14 @@ def work_units(tier: str = "quick", threads: int | None = None, cases=None,
             module = adapter(code)
             path = code_paths.get(code)
 
-            def supported(case, dim, module=module):
+            unit_ranks = ranks if code == "sphcore" else None
+
+            def supported(case, dim, module=module, unit_ranks=unit_ranks):
+                if unit_ranks:
+                    return module.unsupported(case, dim, unit_ranks) is None
                 return module.unsupported(case, dim) is None
-        units += [WorkUnit(case.name, str(case.path), dim, tier, threads, code, path)
+        units += [WorkUnit(case.name, str(case.path), dim, tier, threads, code, path,
+                           ranks if code == "sphcore" else None)
                   for case in cases if tier == "nightly" or case.tier == "quick"
                   for dim in sorted(case.dims) if supported(case, dim)]
     # Catalogue order, the codes of one case side by side.
@@ -133,8 +143,11 @@ def run_unit(unit: WorkUnit, report=None) -> dict:
             # The code's own run is scored; convergence studies stay with the core.
             study_wanted = False
             result = run_with_code(case, unit.dim, unit.code, threads=unit.threads,
-                                   executable=unit.code_path, keep_state=True)
+                                   executable=unit.code_path, keep_state=True,
+                                   ranks=unit.ranks)
             entry["code_version"] = result["code_version"]
+            if unit.ranks is not None:
+                entry["ranks"] = unit.ranks
         else:
             result = run_case(case, unit.dim, threads=unit.threads, progress=quick_progress)
         sim = result.pop("simulation")

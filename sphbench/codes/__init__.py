@@ -51,12 +51,15 @@ def adapter(name: str):
 def run_with_code(case: Case, dim: int, code: str, resolution: int | None = None,
                   overrides: dict | None = None, out_dir: str | os.PathLike | None = None,
                   threads: int | None = None, executable: str | None = None,
-                  keep_state: bool = False) -> dict:
+                  keep_state: bool = False, ranks: int | None = None) -> dict:
     """Run ``case`` with ``code`` and score its final snapshot: the result of
     ``run_case`` with the code's name, version and executable added (and, with
-    ``keep_state``, the snapshot's state under "simulation")."""
+    ``keep_state``, the snapshot's state under "simulation").  ``ranks``:
+    MPI processes (sphcore only)."""
     module = adapter(code)
-    reason = module.unsupported(case, dim)
+    if ranks is not None and code != "sphcore":
+        raise CodeError(f"--ranks is for sphcore, not {code}")
+    reason = module.unsupported(case, dim, ranks) if ranks else module.unsupported(case, dim)
     if reason:
         raise CodeError(f"{code} cannot run case {case.name!r} in {dim}-D: {reason}")
     program = module.find_executable(executable)
@@ -65,13 +68,17 @@ def run_with_code(case: Case, dim: int, code: str, resolution: int | None = None
         work = Path(out_dir) / code if out_dir is not None else Path(scratch)
         work.mkdir(parents=True, exist_ok=True)
         start = time.perf_counter()
-        run = module.run(case, dim, resolution, overrides or {}, work, program, threads)
+        if ranks is None:
+            run = module.run(case, dim, resolution, overrides or {}, work, program, threads)
+        else:
+            run = module.run(case, dim, resolution, overrides or {}, work, program, threads,
+                             ranks=ranks)
         wall = time.perf_counter() - start
         result = score(case, run.snapshot, dim, resolution=resolution, overrides=overrides,
                        keep_state=keep_state)
     n_gas = result["n_gas"]
     result.update(code=code, code_version=module.version(program), executable=str(program),
-                  steps=run.steps, wall_time_s=wall, threads=threads,
+                  steps=run.steps, wall_time_s=wall, threads=threads, ranks=ranks,
                   particle_updates_per_s=(n_gas * run.steps / wall
                                           if run.steps and wall > 0 else None))
     if out_dir is not None:

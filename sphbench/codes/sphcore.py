@@ -42,15 +42,58 @@ def find_executable(path: str | None = None) -> Path:
     raise CodeError("no sphcore executable: give its path (--code-path) or set $SPHCORE")
 
 
-def unsupported(case: Case, dim: int) -> str | None:
-    """Why sphcore's run of the case cannot be scored, or None."""
+def mpirun_command(executable: Path, param_file: str | Path, ranks: int | None) -> list[str]:
+    """The command that runs sphcore on ``ranks`` MPI processes (``mpirun -np
+    ranks``, oversubscribed: more ranks than cores is allowed), or sphcore
+    alone when ``ranks`` is None."""
+    from sphbench.codes import CodeError
+
+    if ranks is None:
+        return [str(executable), str(param_file)]
+    if int(ranks) < 1:
+        raise CodeError(f"ranks must be at least 1, not {ranks}")
+    mpirun = shutil.which("mpirun")
+    if mpirun is None:
+        raise CodeError("--ranks needs mpirun (Debian: openmpi-bin), which is not on PATH")
+    return [mpirun, "--oversubscribe", "-np", str(int(ranks)), str(executable), str(param_file)]
+
+
+def mpirun_environment(env: dict) -> dict:
+    """``env`` with what OpenMPI's mpirun needs to start as root (CI runs as root)."""
+    return dict(env, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+
+
+def unsupported(case: Case, dim: int, ranks: int | None = None) -> str | None:
+    """Why sphcore's run of the case (on ``ranks`` MPI ranks) cannot be
+    scored, or None."""
     if not float(case.parameters["t_end"]) > 0.0:
         return "t_end = 0: it analyses the initial state, there is nothing to run"
+    if ranks is not None and ranks > 1:
+        reason = not_distributed(case, dim)
+        if reason:
+            return f"{reason} is not supported with more than one MPI rank yet"
     return unscorable(case, dim)
 
 
+def not_distributed(case: Case, dim: int) -> str | None:
+    """What of the case sphcore does not run over several ranks yet (it
+    refuses the same at start-up), or None."""
+    options = case.options(case.parameters, dim)
+    if options.physics != "newtonian":
+        return f"physics = {options.physics}"
+    if options.self_gravity != "none":
+        return f"self_gravity = {options.self_gravity}"
+    if options.external_potential != "none":
+        return f"external_potential = {options.external_potential}"
+    if options.volume != "mass":
+        return f"volume = {options.volume}"
+    return None
+
+
 def run(case: Case, dim: int, resolution: int, overrides: dict, work: Path, executable: Path,
-        threads: int | None):
+        threads: int | None, ranks: int | None = None):
+    """``sphcore run.nml`` in ``work``; with ``ranks``, ``mpirun -np ranks
+    sphcore run.nml`` (the same bits for any number of ranks)."""
     from sphbench.codes import CodeRun, CodeRunError
     from sphbench.ic_export import export
 
@@ -59,7 +102,9 @@ def run(case: Case, dim: int, resolution: int, overrides: dict, work: Path, exec
     env = dict(os.environ)
     if threads is not None:
         env["OMP_NUM_THREADS"] = str(int(threads))
-    done = subprocess.run([str(executable), "run.nml"], cwd=work, env=env,
+    if ranks is not None:
+        env = mpirun_environment(env)
+    done = subprocess.run(mpirun_command(executable, "run.nml", ranks), cwd=work, env=env,
                           capture_output=True, text=True)
     (work / "sphcore.log").write_text(done.stdout + done.stderr)
     if done.returncode != 0:
