@@ -31,7 +31,9 @@ def pytest_terminal_summary(terminalreporter):
     import test_bench_contention
     import test_bench_gr
     import test_bench_gravity
+    import test_bench_mpi
     test_bench_gravity.summary(write, _RESULTS)
+    test_bench_mpi.summary(write, _RESULTS)
     test_bench_gr.summary(write, _RESULTS)
     test_bench_contention.summary(write, _RESULTS)
     if not parts and not any(r.get("kind") in ("threads", "size", "process-ceiling")

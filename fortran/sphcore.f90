@@ -1128,17 +1128,22 @@ contains
   !> Print the message to standard error and stop with the exit code.
   !> With MPI every rank knows the error (an input error, or one that the
   !> ranks agreed on, sph_mpi_domain%domain_agree): rank 0 prints it, and
-  !> all end with the same exit code.
-  subroutine die(code, text)
+  !> all end with the same exit code.  An error of one rank alone (`alone`:
+  !> rank 0 writing a file) prints there and aborts the others.
+  subroutine die(code, text, alone)
     integer, intent(in) :: code
     character(len=*), intent(in) :: text
-    logical :: started
+    logical, intent(in), optional :: alone
+    logical :: started, by_itself
     flush (output_unit)
+    by_itself = .false.
+    if (present(alone)) by_itself = alone
     call MPI_Initialized(started)
-    if (.not. started .or. dom%rank == 0) write (error_unit, '(a)') 'sphcore: error: '//trim(text)
+    if (.not. started .or. dom%rank == 0 .or. by_itself) &
+      write (error_unit, '(a)') 'sphcore: error: '//trim(text)
     flush (error_unit)
     if (started) then
-      if (dom%ranks > 1) call MPI_Abort(MPI_COMM_WORLD, code)
+      if (by_itself .and. dom%ranks > 1) call MPI_Abort(MPI_COMM_WORLD, code)
       call MPI_Finalize()
     end if
     error stop code, quiet=.true.
@@ -1156,16 +1161,17 @@ contains
   !> What the distributed core does not do yet: say so instead of running.
   subroutine refuse_unsupported()
     character(len=:), allocatable :: what
+    ! Each item with a leading ', ' (the first one's dropped below).
     what = ''
-    if (relativistic) what = 'physics = '//trim(par%physics)
-    if (ns > 0) what = 'sinks (PartType5)'
-    if (par%self_gravity /= 'none') what = 'self_gravity = '//trim(par%self_gravity)
-    if (par%external_potential /= 'none') what = 'external_potential = '// &
-                                                 trim(par%external_potential)
-    if (par%volume /= 'mass') what = 'volume = '//trim(par%volume)
-    if (par%accretion_radius > 0.0_dp) what = 'accretion_radius > 0'
-    if (len(what) > 0) call die(EXIT_USAGE, trim(param_file)//': '//what// &
-                                ' is not supported with more than one MPI rank yet')
+    if (relativistic) what = what//', physics = '//trim(par%physics)
+    if (ns > 0) what = what//', sinks (PartType5)'
+    if (par%self_gravity /= 'none') what = what//', self_gravity = '//trim(par%self_gravity)
+    if (par%external_potential /= 'none') &
+      what = what//', external_potential = '//trim(par%external_potential)
+    if (par%volume /= 'mass') what = what//', volume = '//trim(par%volume)
+    if (par%accretion_radius > 0.0_dp) what = what//', accretion_radius > 0'
+    if (len(what) > 0) call die(EXIT_USAGE, trim(param_file)//': '//what(3:)// &
+                                ': not supported with more than one MPI rank yet')
   end subroutine refuse_unsupported
 
   !> The initial derivatives over the ranks (see distributed_step).
@@ -1324,7 +1330,7 @@ contains
                                   absorbed=absorbed, signature=run_signature(par))
     call output_parameters(par, steps, params)
     call write_snapshot(path, view, params, status, message)
-    if (status /= SPH_OK) call die(EXIT_RUN_FAILED, message)
+    if (status /= SPH_OK) call die(EXIT_RUN_FAILED, message, alone=.true.)
   end subroutine save_state
 
   !> Accretion onto the sinks after a step (as Simulation.step does): the
@@ -1481,6 +1487,7 @@ contains
         'angular_momentum_y,angular_momentum_z,kinetic_energy,thermal_energy,energy,'// &
         'energy_change,dt_gravity,potential_energy,sinks,accreted'
     end if
+    ! Only rank 0 opens the log (it is checked before the run starts).
     if (ios /= 0) call die(EXIT_USAGE, 'cannot open log_file '//trim(par%log_file)//': '// &
                            trim(iomsg))
   end subroutine open_log

@@ -12,6 +12,7 @@ with a message naming it.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -23,7 +24,7 @@ import pytest
 
 from sphbench.cases import catalogue, load_case
 from sphbench.cli import main as sphbench_main
-from sphbench.codes.sphcore import mpirun_command, mpirun_environment
+from sphbench.codes.sphcore import mpirun_command, mpirun_environment, not_distributed
 from test_sphcore import SPHCORE, TIMEOUT, write_namelist
 from test_sphcore_production import STATE_FIELDS, sod
 
@@ -39,8 +40,8 @@ QUICK = {("sod", 1), ("sod", 2), ("sod", 3), ("toro3", 1), ("wall_shock", 3), ("
          ("kh_triggered", 2), ("rayleigh_taylor", 2), ("gresho", 2), ("noh", 3),
          ("shock_bubble", 2), ("sine_advection", 1)}
 
-#: What ranks > 1 refuse, as sphcore names it.
-NOT_DISTRIBUTED = ("physics = ", "sinks", "self_gravity", "external_potential", "volume = ")
+#: Steps a case's comparison takes at least (t_end grows until it does).
+MIN_STEPS = 5
 
 
 def run_ranks(param_file: Path, ranks: int | None, threads: int = 1) -> subprocess.CompletedProcess:
@@ -103,20 +104,28 @@ def _catalogue():
 
 @pytest.mark.parametrize("name, dim", list(_catalogue()))
 def test_catalogue_case_is_the_same_bits_on_any_number_of_ranks(tmp_path, name, dim):
-    param_file = case_params(tmp_path, name, dim)
-    alone = run_ranks(param_file, None)
-    assert alone.returncode == 0, alone.stderr
-    expected, expected_log = final_state(next(tmp_path.glob("*final.hdf5"))), \
-        (tmp_path / "log.csv").read_text()
-    steps = int(expected["RestartData/Step"])
-    assert steps >= 2, f"{name}: only {steps} step(s); the test needs a few"
+    refused = not_distributed(load_case(name), dim)
+    if refused:
+        # Refused up front on every rank, once, naming what is not distributed yet.
+        result = run_ranks(case_params(tmp_path, name, dim), 2)
+        assert result.returncode == 2, result.stderr
+        assert f"{refused}" in result.stderr and "not supported with more than one MPI rank" \
+            in result.stderr, result.stderr
+        assert result.stderr.count("sphcore: error:") == 1, result.stderr
+        return
+    fraction = 0.05
+    while True:
+        param_file = case_params(tmp_path, name, dim, fraction)
+        alone = run_ranks(param_file, None)
+        assert alone.returncode == 0, alone.stderr
+        expected = final_state(next(tmp_path.glob("*final.hdf5")))
+        if int(expected["RestartData/Step"]) >= MIN_STEPS or fraction >= 1.0:
+            break
+        fraction = min(1.0, 4.0*fraction)
+    expected_log = (tmp_path / "log.csv").read_text()
+    assert int(expected["RestartData/Step"]) >= 2, f"{name}: too few steps"
     for ranks in (1, 2, 3, 4):
         result = run_ranks(param_file, ranks)
-        if ranks > 1 and result.returncode == 2 and "MPI rank" in result.stderr:
-            # Refused up front, naming what is not distributed yet.
-            assert any(what in result.stderr for what in NOT_DISTRIBUTED), result.stderr
-            assert result.stderr.count("sphcore: error:") == 1, result.stderr
-            return
         assert result.returncode == 0, f"ranks {ranks}: {result.stderr[-2000:]}"
         got = final_state(next(tmp_path.glob("*final.hdf5")))
         assert_identical(got, expected, f"{name}-{dim}d on {ranks} ranks")
@@ -201,5 +210,29 @@ def test_unsupported_physics_is_refused_by_name(tmp_path):
     param_file = prepare(tmp_path, particles, options, 0.01)
     result = run_ranks(param_file, 2)
     assert result.returncode == 2
-    assert "volume = pressure is not supported with more than one MPI rank" in result.stderr
+    assert "volume = pressure: not supported with more than one MPI rank" in result.stderr
     assert run_ranks(param_file, 1).returncode == 0
+
+
+def test_run_command_with_ranks_scores_the_same_run(tmp_path):
+    """`sphbench run CASE --ranks 2` goes through mpirun and scores the same
+    metrics as the single-process sphcore run."""
+    from sphbench.codes import run_with_code
+    case = load_case("sod")
+    alone = run_with_code(case, 1, "sphcore", resolution=200)
+    assert sphbench_main(["run", "sod", "--dim", "1", "--resolution", "200", "--ranks", "2",
+                          "--out", str(tmp_path)]) in (0, 1)
+    result = json.loads((tmp_path / "result.json").read_text())
+    assert result["code"] == "sphcore" and result["ranks"] == 2
+    assert result["metrics"] == alone["metrics"] and result["steps"] == alone["steps"]
+    # The run was distributed: sphcore's report of its two ranks.
+    assert "2 ranks: halo per rank per step" in (tmp_path / "sphcore" / "sphcore.log").read_text()
+
+
+def test_suite_units_with_ranks_leave_out_what_is_not_distributed():
+    from sphbench.suite import work_units
+    units = work_units("nightly", codes=["sphcore"], ranks=3)
+    names = {(unit.case, unit.dim) for unit in units}
+    assert all(unit.ranks == 3 for unit in units)
+    assert ("sod", 3) in names and ("evrard", 3) not in names and ("sr_square", 2) not in names
+    assert all(not_distributed(load_case(case), dim) is None for case, dim in names)

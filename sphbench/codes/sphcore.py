@@ -78,7 +78,11 @@ def unsupported(case: Case, dim: int, ranks: int | None = None) -> str | None:
 def not_distributed(case: Case, dim: int) -> str | None:
     """What of the case sphcore does not run over several ranks yet (it
     refuses the same at start-up), or None."""
+    from sphbench.problems import family
+
     options = case.options(case.parameters, dim)
+    if getattr(family(case.family), "POINT_MASSES", False):
+        return "sinks (PartType5)"
     if options.physics != "newtonian":
         return f"physics = {options.physics}"
     if options.self_gravity != "none":

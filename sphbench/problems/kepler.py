@@ -34,6 +34,8 @@ DEFAULTS = {"t_end": 628.3185307179587, "system": "binary", "eccentricity": 0.5,
             "periapsis": 1.0, "apoapsis": 2.0}
 #: Parameters that must be > 0 (checked when a case is read).
 POSITIVE = ("periapsis", "apoapsis")
+#: The set-up has point masses (sinks), whatever the parameters.
+POINT_MASSES = True
 SYSTEMS = ("binary", "point-mass", "paczynski-wiita")
 TEST_MASS = 1e-12
 
