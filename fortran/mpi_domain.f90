@@ -57,7 +57,7 @@ module sph_mpi_domain
     logical :: failure_agreed = .false.
     ! Totals over the run: halo particles received and bytes sent by this
     ! rank, steps, steps redone for a thin halo, seconds in communication.
-    integer(i8) :: halo_received = 0, bytes_sent = 0, steps = 0, redone = 0
+    integer(i8) :: halo_received = 0, bytes_sent = 0, steps = 0, redone = 0, balancings = 0
     real(dp) :: comm_seconds = 0.0_dp
   contains
     procedure :: frame => domain_frame
@@ -248,41 +248,77 @@ contains
     end function owner
   end subroutine migrate
 
-  !> Send particle a to rank destination(a); the local arrays then hold what
-  !> this rank received, in the order of the sending ranks.
+  !> Send particle a to rank destination(a).  The particles that stay keep
+  !> their order at the front of the arrays; those received follow, in the
+  !> order of the sending ranks.
   subroutine redistribute(dom, snap, destination)
     type(domain_t), intent(inout) :: dom
     type(snapshot_t), intent(inout) :: snap
     integer, intent(in) :: destination(:)
     integer, allocatable :: send_counts(:), recv_counts(:), order(:), first(:)
     real(dp), allocatable :: sendbuf(:, :), recvbuf(:, :)
-    integer :: a, r, width, received
+    integer :: a, r, width, received, kept, leaving
 
     width = field_count(dom%ndim)
     allocate (send_counts(0:dom%ranks - 1), recv_counts(0:dom%ranks - 1), &
-              first(0:dom%ranks), order(snap%n))
+              first(0:dom%ranks))
     send_counts = 0
     do a = 1, snap%n
-      send_counts(destination(a)) = send_counts(destination(a)) + 1
+      if (destination(a) /= dom%rank) &
+        send_counts(destination(a)) = send_counts(destination(a)) + 1
     end do
+    leaving = sum(send_counts)
     first(0) = 1
     do r = 0, dom%ranks - 1
       first(r + 1) = first(r) + send_counts(r)
     end do
-    ! Counting sort by destination (stable in the local order).
+    ! The leaving particles by destination (stable in the local order).
+    allocate (order(leaving))
     do a = 1, snap%n
-      order(first(destination(a))) = a
-      first(destination(a)) = first(destination(a)) + 1
+      r = destination(a)
+      if (r == dom%rank) cycle
+      order(first(r)) = a
+      first(r) = first(r) + 1
     end do
-    allocate (sendbuf(width, snap%n))
+    allocate (sendbuf(width, leaving))
     call pack_particles(snap, order, sendbuf)
     call exchange_counts(dom, send_counts, recv_counts)
     received = sum(recv_counts)
     allocate (recvbuf(width, received))
     call exchange_columns(dom, sendbuf, send_counts, recvbuf, recv_counts)
-    call resize_particles(snap, received, 0)
-    call unpack_particles(recvbuf, snap, 1)
+    ! Close the gaps the leaving particles left (in place: kept <= a).
+    kept = 0
+    do a = 1, snap%n
+      if (destination(a) /= dom%rank) cycle
+      kept = kept + 1
+      if (kept /= a) call move_particle(snap, a, kept)
+    end do
+    call resize_particles(snap, kept + received, kept)
+    call unpack_particles(recvbuf, snap, kept + 1)
   end subroutine redistribute
+
+  !> Particle `from` to the place of particle `to`.
+  subroutine move_particle(snap, from, to)
+    type(snapshot_t), intent(inout) :: snap
+    integer, intent(in) :: from, to
+    snap%x(:, to) = snap%x(:, from)
+    snap%v(:, to) = snap%v(:, from)
+    snap%acc(:, to) = snap%acc(:, from)
+    snap%mass(to) = snap%mass(from)
+    snap%rho(to) = snap%rho(from)
+    snap%u(to) = snap%u(from)
+    snap%h(to) = snap%h(from)
+    snap%pressure(to) = snap%pressure(from)
+    snap%alpha(to) = snap%alpha(from)
+    snap%dudt(to) = snap%dudt(from)
+    snap%divv(to) = snap%divv(from)
+    snap%omega(to) = snap%omega(from)
+    snap%sound_speed(to) = snap%sound_speed(from)
+    snap%ids(to) = snap%ids(from)
+    snap%alpha_u(to) = snap%alpha_u(from)
+    snap%potential(to) = snap%potential(from)
+    snap%frozen(to) = snap%frozen(from)
+  end subroutine move_particle
 
   !> Append the halo of this rank for a step of length dt: copies of the
   !> particles b of other ranks r' that are near this rank's bounding box,
@@ -666,12 +702,17 @@ contains
     end do
   end subroutine unpack_particles
 
-  !> n particles, the first `keep` kept.
+  !> Room for n particles, the first `keep` kept.  The arrays grow by a
+  !> quarter beyond what is needed and never shrink, so that the halo of
+  !> every step does not reallocate them (the particles are 1..snap%n).
   subroutine resize_particles(snap, n, keep)
     type(snapshot_t), intent(inout) :: snap
     integer, intent(in) :: n, keep
-    integer :: nd
+    integer :: nd, capacity
     nd = snap%ndim
+    snap%n = n
+    if (n <= size(snap%mass)) return
+    capacity = max(n, int(1.25_dp*real(n, dp)))
     call resize_matrix(snap%x)
     call resize_matrix(snap%v)
     call resize_matrix(snap%acc)
@@ -689,33 +730,32 @@ contains
     call resize_vector(snap%potential)
     call resize_integer(snap%frozen)
     call resize_id(snap%ids)
-    snap%n = n
   contains
     subroutine resize_matrix(a)
       real(dp), allocatable, intent(inout) :: a(:, :)
       real(dp), allocatable :: b(:, :)
-      allocate (b(nd, n))
+      allocate (b(nd, capacity))
       b(:, 1:keep) = a(:, 1:keep)
       call move_alloc(b, a)
     end subroutine resize_matrix
     subroutine resize_vector(a)
       real(dp), allocatable, intent(inout) :: a(:)
       real(dp), allocatable :: b(:)
-      allocate (b(n))
+      allocate (b(capacity))
       b(1:keep) = a(1:keep)
       call move_alloc(b, a)
     end subroutine resize_vector
     subroutine resize_integer(a)
       integer, allocatable, intent(inout) :: a(:)
       integer, allocatable :: b(:)
-      allocate (b(n))
+      allocate (b(capacity))
       b(1:keep) = a(1:keep)
       call move_alloc(b, a)
     end subroutine resize_integer
     subroutine resize_id(a)
       integer(i8), allocatable, intent(inout) :: a(:)
       integer(i8), allocatable :: b(:)
-      allocate (b(n))
+      allocate (b(capacity))
       b(1:keep) = a(1:keep)
       call move_alloc(b, a)
     end subroutine resize_id

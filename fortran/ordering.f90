@@ -56,20 +56,42 @@ contains
     integer, parameter :: bits(3) = [52, 31, 21]
     real(dp) :: cells
     integer(i8) :: quantised
-    integer :: a, axis, b
+    integer :: a, axis
 
     cells = 2.0_dp**bits(ndim)
-    keys(1:n) = 0_i8
     do a = 1, n
+      keys(a) = 0_i8
       do axis = 1, ndim
         quantised = int(max(0.0_dp, min((x(axis, a) - lower(axis))/extent(axis)*cells, &
                                          cells - 1.0_dp)), i8)
-        do b = 0, bits(ndim) - 1
-          if (btest(quantised, b)) keys(a) = ibset(keys(a), ndim*b + axis - 1)
-        end do
+        keys(a) = ior(keys(a), ishft(spread_bits(ndim, quantised), axis - 1))
       end do
     end do
   end subroutine morton_keys_in
+
+  !> The bits b of `value` moved to bits ndim*b (the gaps between them zero),
+  !> by the usual masks and shifts ("bit interleaving by magic numbers").
+  pure elemental integer(i8) function spread_bits(ndim, value) result(spread)
+    integer, intent(in) :: ndim
+    integer(i8), intent(in) :: value
+    spread = value
+    select case (ndim)
+    case (2)
+      spread = iand(spread, int(z'7FFFFFFF', i8))
+      spread = iand(ior(spread, ishft(spread, 16)), int(z'0000FFFF0000FFFF', i8))
+      spread = iand(ior(spread, ishft(spread, 8)), int(z'00FF00FF00FF00FF', i8))
+      spread = iand(ior(spread, ishft(spread, 4)), int(z'0F0F0F0F0F0F0F0F', i8))
+      spread = iand(ior(spread, ishft(spread, 2)), int(z'3333333333333333', i8))
+      spread = iand(ior(spread, ishft(spread, 1)), int(z'5555555555555555', i8))
+    case (3)
+      spread = iand(spread, int(z'1FFFFF', i8))
+      spread = iand(ior(spread, ishft(spread, 32)), int(z'001F00000000FFFF', i8))
+      spread = iand(ior(spread, ishft(spread, 16)), int(z'001F0000FF0000FF', i8))
+      spread = iand(ior(spread, ishft(spread, 8)), int(z'100F00F00F00F00F', i8))
+      spread = iand(ior(spread, ishft(spread, 4)), int(z'10C30C30C30C30C3', i8))
+      spread = iand(ior(spread, ishft(spread, 2)), int(z'1249249249249249', i8))
+    end select
+  end function spread_bits
 
   !> Stable bottom-up merge sort of order(1:n) by keys(order(:)).
   subroutine merge_sort(n, keys, order)

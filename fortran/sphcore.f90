@@ -118,6 +118,10 @@ module sphcore_setup
     !> result depends on it, only the speed and the order of the rows of
     !> the snapshots (ParticleIDs say which particle is which).
     integer :: reorder_every = 0
+    !> MPI: new key ranges once the slowest rank's step time since the last
+    !> balancing reaches this multiple of the mean (>= 1; at most every 10
+    !> steps).  No result depends on it, only the speed.
+    real(dp) :: balance_threshold = 1.2_dp
   end type run_parameters_t
 
   public :: read_parameters, make_options, output_parameters, run_signature, &
@@ -150,7 +154,7 @@ contains
     character(len=NAME_LEN) :: metric
     logical :: test_particles
     character(len=PATH_LEN) :: log_file, snapshot_prefix
-    real(dp) :: snapshot_interval
+    real(dp) :: snapshot_interval, balance_threshold
     logical :: restart
     namelist /sphcore/ ic_file, output_file, t_end, ndim, kernel, eta, h_tolerance, &
       h_max_iterations, gamma, formulation, alpha, alpha_min, alpha_max, beta, av_switch, &
@@ -162,7 +166,7 @@ contains
       softening, softening_length, free_fall_factor, orbit_factor, external_potential, &
       potential_mass, potential_centre, schwarzschild_radius, pairs_per_thread, metric, &
       black_hole_mass, black_hole_spin, test_particles, accretion_radius, frame_velocity, &
-      energy_variable
+      energy_variable, balance_threshold
     character(len=512) :: iomsg
     integer :: unit, ios
 
@@ -225,6 +229,7 @@ contains
     snapshot_interval = p%snapshot_interval
     snapshot_every_steps = p%snapshot_every_steps
     reorder_every = p%reorder_every
+    balance_threshold = p%balance_threshold
     snapshot_prefix = p%snapshot_prefix
     restart = p%restart
 
@@ -302,6 +307,7 @@ contains
     p%snapshot_interval = snapshot_interval
     p%snapshot_every_steps = snapshot_every_steps
     p%reorder_every = reorder_every
+    p%balance_threshold = balance_threshold
     p%snapshot_prefix = adjustl(snapshot_prefix)
     p%restart = restart
 
@@ -324,6 +330,9 @@ contains
     else if (p%reorder_every < 0) then
       call set_error(status, message, SPH_ERR_INPUT, path// &
                      ': reorder_every must be >= 0 (0: never reorder the particles)')
+    else if (.not. (ieee_is_finite(p%balance_threshold) .and. p%balance_threshold >= 1.0_dp)) then
+      call set_error(status, message, SPH_ERR_INPUT, path// &
+                     ': balance_threshold must be >= 1 (the slowest over the mean step time)')
     else if (len_trim(p%snapshot_prefix) == 0 .and. (p%snapshot_interval > 0.0_dp .or. &
                                                      p%snapshot_every_steps > 0)) then
       call set_error(status, message, SPH_ERR_INPUT, path//': snapshot_prefix is empty')
@@ -404,7 +413,7 @@ contains
 
     logical function is_key(name)
       character(len=*), intent(in) :: name
-      character(len=24), parameter :: keys(59) = [character(len=24) :: &
+      character(len=24), parameter :: keys(60) = [character(len=24) :: &
         'ic_file', 'output_file', 't_end', 'ndim', 'kernel', 'eta', 'h_tolerance', &
         'h_max_iterations', 'gamma', 'formulation', 'alpha', 'alpha_min', 'alpha_max', &
         'beta', 'av_switch', 'av_decay', 'alpha_u', 'cond_switch', 'courant', &
@@ -416,7 +425,7 @@ contains
         'softening_length', 'free_fall_factor', 'orbit_factor', 'external_potential', &
         'potential_mass', 'potential_centre', 'schwarzschild_radius', 'pairs_per_thread', &
         'metric', 'black_hole_mass', 'black_hole_spin', 'test_particles', 'accretion_radius', &
-        'frame_velocity', 'energy_variable']
+        'frame_velocity', 'energy_variable', 'balance_threshold']
       is_key = len_trim(name) > 0 .and. any(keys == name)
     end function is_key
 
@@ -635,6 +644,7 @@ contains
     call param_add(list, 'snapshot_prefix', p%snapshot_prefix)
     call param_add(list, 'restart', merge(1, 0, p%restart))
     call param_add(list, 'reorder_every', p%reorder_every)
+    call param_add(list, 'balance_threshold', p%balance_threshold)
   end subroutine output_parameters
 
   !> The parameters that shape the evolution, as 'key=value;...' with reals
@@ -746,9 +756,8 @@ program sphcore
   !> Exit codes.
   integer, parameter :: EXIT_RUN_FAILED = 1, EXIT_USAGE = 2
   integer, parameter :: TEXT_LEN = 2048
-  !> Distributed: new key ranges when the slowest rank's step time exceeds
-  !> the mean by this factor (at most every 10 steps).
-  real(dp), parameter :: balance_threshold = 1.2_dp
+  !> Distributed: steps between two balancings at least.
+  integer, parameter :: BALANCE_STEPS = 10
   !> What limited a step: the Courant, force or gravity (free-fall, sink
   !> orbits) criterion of the core, or landing on an output time or on t_end.
   integer, parameter :: LIMIT_NONE = 0, LIMIT_COURANT = 1, LIMIT_FORCE = 2, &
@@ -769,6 +778,9 @@ program sphcore
   !> The rank's seconds in its steps since the last balancing (the cost).
   real(dp) :: step_seconds
   integer :: steps_since_balance
+  !> Seconds of this rank in distributed steps, and in the core's step
+  !> within them (its halo refresh included); the rest is the decomposition.
+  real(dp) :: total_seconds = 0.0_dp, core_seconds = 0.0_dp
   type(step_info_t) :: info
   character(len=PATH_LEN) :: param_file
   character(len=TEXT_LEN) :: message
@@ -1214,19 +1226,21 @@ contains
   !> ranks' times differ by more than a fifth.
   subroutine distributed_step()
     type(snapshot_t) :: backup
-    real(dp) :: thicken, started, slowest, mean
+    real(dp) :: thicken, started, slowest, mean, core_started
+    started = MPI_Wtime()
     backup = snap
     thicken = 1.0_dp
-    started = MPI_Wtime()
     do
       call build_halo(dom, opt, snap, dt, thicken)
       n = snap%n
+      core_started = MPI_Wtime()
       call driver_step(dt, nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, snap%dudt, &
                        snap%h, snap%rho, snap%omega, snap%pressure, snap%sound_speed, &
                        snap%alpha, snap%alpha_u, snap%divv, snap%potential, snap%frozen, &
                        ns, snap%sink_x, snap%sink_v, snap%sink_acc, snap%sink_spin, &
                        snap%sink_torque, snap%sink_mass, snap%sink_radius, snap%sink_softening, &
                        snap%sink_potential, info, status, message, halo=dom%halo, exchanger=dom)
+      core_seconds = core_seconds + (MPI_Wtime() - core_started)
       call dom%agree(status, message)
       if (status /= SPH_ERR_HALO) exit
       snap = backup
@@ -1244,15 +1258,17 @@ contains
     end if
     slowest = global_max(dom, step_seconds)
     mean = global_mean(step_seconds)
-    if (steps_since_balance >= 10 .and. slowest > balance_threshold*mean) then
+    if (steps_since_balance >= BALANCE_STEPS .and. slowest >= par%balance_threshold*mean) then
       ! Cost per particle of this rank over the last steps.
       call balance(dom, opt, snap, step_seconds/max(real(snap%n, dp), 1.0_dp))
+      dom%balancings = dom%balancings + 1
       step_seconds = 0.0_dp
       steps_since_balance = 0
     else
       call migrate(dom, snap)
     end if
     n = snap%n
+    total_seconds = total_seconds + (MPI_Wtime() - started)
   end subroutine distributed_step
 
   real(dp) function global_mean(value)
@@ -1262,16 +1278,22 @@ contains
 
   !> Halo and communication totals of this run (rank 0 prints those of all).
   subroutine report_domain()
-    real(dp) :: halo_mean, halo_max, bytes_mean, comm_max
+    real(dp) :: halo_mean, halo_max, bytes_mean, comm_max, core_max, rest_max
+    core_max = global_max(dom, core_seconds)
+    rest_max = global_max(dom, total_seconds - core_seconds)
     halo_mean = global_sum(dom, real(dom%halo_received, dp))/dom%ranks/max(dom%steps + 1, 1_i8)
     halo_max = global_max(dom, real(dom%halo_received, dp))/max(dom%steps + 1, 1_i8)
     bytes_mean = global_sum(dom, real(dom%bytes_sent, dp))/dom%ranks/max(dom%steps + 1, 1_i8)
     comm_max = global_max(dom, dom%comm_seconds)
     if (dom%rank /= 0) return
-    write (output_unit, '(a,i0,a,f0.1,a,f0.1,a,es10.3,a,f0.3,a,i0,a)') 'sphcore: ', dom%ranks, &
-      ' ranks: halo per rank per step mean ', halo_mean, ', largest ', halo_max, &
+    write (output_unit, '(a,i0,a,f0.1,a,f0.1,a,es10.3,a,f0.3,a,i0,a,i0,a)') 'sphcore: ', &
+      dom%ranks, ' ranks: halo per rank per step mean ', halo_mean, ', largest ', halo_max, &
       '; bytes sent per rank per step ', bytes_mean, '; communication ', comm_max, &
-      ' s (slowest rank); ', dom%redone, ' steps redone for a thin halo'
+      ' s (slowest rank); ', dom%redone, ' steps redone for a thin halo; ', dom%balancings, &
+      ' balancings'
+    write (output_unit, '(a,f0.3,a,f0.3,a)') 'sphcore: time in steps of the slowest rank: ', &
+      core_max, ' s in the core (its halo refresh included), ', rest_max, &
+      ' s in the decomposition (halo, migration, copies)'
   end subroutine report_domain
 
   subroutine usage(unit)
@@ -1295,11 +1317,12 @@ contains
       '  opening_angle softening softening_length free_fall_factor orbit_factor', &
       '  external_potential potential_mass potential_centre schwarzschild_radius', &
       '  pairs_per_thread metric black_hole_mass black_hole_spin test_particles', &
-      '  accretion_radius frame_velocity energy_variable', &
+      '  accretion_radius frame_velocity energy_variable balance_threshold', &
       'Sinks (point masses) come from PartType5 of ic_file.', &
       'Defaults are those of sphbench.core.Options. restart = .true. continues the run', &
       'saved in ic_file (any sphcore snapshot) bit for bit. Exit status: 0 on success,', &
-      '1 when the run fails, 2 on a usage or input error.'
+      '1 when the run fails, 2 on a usage or input error.', &
+      'On R MPI ranks: mpirun -np R sphcore PARAMFILE (the same results, bit for bit).'
   end subroutine usage
 
   !> Stop with an input error when the directory part of `path` does not exist.
@@ -1559,8 +1582,9 @@ contains
                                           1.0_dp)
       end if
     end do
-    if (.not. relativistic) kinetic = 0.5_dp*sum(view%mass*sum(view%v**2, dim=1))
-    thermal = sum(view%mass*view%u)
+    if (.not. relativistic) kinetic = 0.5_dp*sum(view%mass(1:view%n) &
+                                                 *sum(view%v(:, 1:view%n)**2, dim=1))
+    thermal = sum(view%mass(1:view%n)*view%u(1:view%n))
     ! What the GR accretion radius removed still counts (Simulation.conserved).
     mass = mass + absorbed(1)
     momentum = momentum + absorbed(3:5)
@@ -1583,9 +1607,10 @@ contains
   !> by the scheme).
   real(dp) function total_energy() result(e)
     if (relativistic) then
-      e = sum(view%mass*view%energy) + absorbed(2)
+      e = sum(view%mass(1:view%n)*view%energy(1:view%n)) + absorbed(2)
     else
-      e = sum(view%mass*(0.5_dp*sum(view%v**2, dim=1) + view%u)) + info%potential_energy
+      e = sum(view%mass(1:view%n)*(0.5_dp*sum(view%v(:, 1:view%n)**2, dim=1) &
+                                   + view%u(1:view%n))) + info%potential_energy
       if (ns > 0) e = e + 0.5_dp*sum(view%sink_mass*sum(view%sink_v**2, dim=1))
     end if
   end function total_energy

@@ -35,7 +35,7 @@ import pandas as pd
 
 DB_ENVIRONMENT_VARIABLE = "SPHBENCH_DB"
 DEFAULT_DB = Path("results") / "history.sqlite"
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 #: The code that ran a case when none is named: the core in this process
 #: (sphbench.codes.IN_PROCESS).
 IN_PROCESS_CODE = "sphbench"
@@ -47,14 +47,17 @@ def case_key(case: str, dim: int, code: str | None = None) -> str:
     return f"{case}-{dim}d" + ("" if code in (None, IN_PROCESS_CODE) else f"-{code}")
 
 #: What each schema version changed, applied in order to an older file:
-#: statements, or ("rebuild", table) for a table whose keys changed, which
+#: statements, ("rebuild", table) for a table whose keys changed, which
 #: SQLite can only alter by copying it into the table of SCHEMA (its columns
-#: that the old one lacks take their defaults).
+#: that the old one lacks take their defaults), or ("column", table,
+#: definition) for a column added unless a rebuild already made it.
 MIGRATIONS = {
     2: ["ALTER TABLE cases ADD COLUMN parameters TEXT"],
     # The code that ran each case: one run may hold several codes side by
     # side, and each code has its own baselines.
     3: [("rebuild", "cases"), ("rebuild", "baselines")],
+    # MPI ranks of a sphcore run (sphbench nightly --ranks R); NULL: one process.
+    4: [("column", "cases", "ranks INTEGER")],
 }
 
 SCHEMA = """
@@ -96,6 +99,7 @@ CREATE TABLE IF NOT EXISTS cases (
     parameters TEXT,
     code TEXT NOT NULL DEFAULT 'sphbench',
     code_version TEXT,
+    ranks INTEGER,
     UNIQUE (run_id, code, name, dim)
 );
 CREATE TABLE IF NOT EXISTS metrics (
@@ -209,6 +213,12 @@ def _migrate(db, change) -> None:
     """Apply one entry of MIGRATIONS inside the open transaction ``db``."""
     if isinstance(change, str):
         db.execute(change)
+        return
+    if change[0] == "column":
+        _, table, definition = change
+        present = {row[1] for row in db.execute(f"PRAGMA table_info({table})").fetchall()}
+        if definition.split()[0] not in present:
+            db.execute(f"ALTER TABLE {table} ADD COLUMN {definition}")
         return
     _, table = change
     kept = [row[1] for row in db.execute(f"PRAGMA table_info({table})").fetchall()]
@@ -330,14 +340,15 @@ class History:
             cursor = db.execute(
                 "INSERT INTO cases (run_id, name, dim, family, description, status, reason, "
                 "resolution, n_gas, n_particles, steps, threads, artefacts, parameters, code, "
-                "code_version) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "code_version, ranks) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (run_id, entry["case"], entry["dim"], entry.get("family"),
                  entry.get("description"), entry["status"], entry.get("reason"),
                  entry.get("resolution"), entry.get("n_gas"), entry.get("n_particles"),
                  entry.get("steps"), entry.get("threads"), artefacts,
                  json.dumps(entry["parameters"], sort_keys=True, default=_plain)
                  if entry.get("parameters") is not None else None,
-                 entry.get("code") or IN_PROCESS_CODE, entry.get("code_version")))
+                 entry.get("code") or IN_PROCESS_CODE, entry.get("code_version"),
+                 entry.get("ranks")))
             case_id = cursor.lastrowid
             gates = {g["metric"]: g for g in entry.get("gates", [])}
             rows = []

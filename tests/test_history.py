@@ -6,7 +6,7 @@ import sqlite3
 import pytest
 
 from sphbench.cases import CaseError, load_case
-from sphbench.history import History, HistoryError, read_frame
+from sphbench.history import SCHEMA_VERSION, History, HistoryError, read_frame
 from sphbench.regress import Tolerance, compare_run, tolerance_for, verdict
 
 PROVENANCE = {"git_revision": "abc", "git_dirty": False, "compiler": "gfortran 12",
@@ -198,7 +198,7 @@ def test_a_version_1_history_is_migrated(tmp_path):
         connection.execute("ALTER TABLE cases DROP COLUMN parameters")
         connection.execute("PRAGMA user_version = 1")
     with History(db) as history:
-        assert history.connection.execute("PRAGMA user_version").fetchone()[0] == 3
+        assert history.connection.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
         run_id = history.begin_run("quick", PROVENANCE, 1, None)
         history.record_case(run_id, dict(_entry(), parameters={"kernel": "M6"}))
         assert history.cases_frame(run_id).parameters.iloc[0] == '{"kernel": "M6"}'
@@ -206,6 +206,20 @@ def test_a_version_1_history_is_migrated(tmp_path):
         connection.execute("PRAGMA user_version = 99")
     with pytest.raises(HistoryError, match="newer than this sphbench"):
         History(db)
+
+
+def test_a_version_3_history_gains_the_ranks_of_each_case(tmp_path):
+    db = tmp_path / "h.sqlite"
+    with History(db) as history:
+        kept = _complete_run(history, _entry())
+    with sqlite3.connect(db) as connection:       # what version 3 wrote
+        connection.execute("ALTER TABLE cases DROP COLUMN ranks")
+        connection.execute("PRAGMA user_version = 3")
+    with History(db) as history:
+        assert history.connection.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
+        run_id = _complete_run(history, dict(_entry(), code="sphcore", ranks=2))
+        ranks = dict(history.connection.execute("SELECT run_id, ranks FROM cases").fetchall())
+        assert ranks == {kept: None, run_id: 2}
 
 
 # The two tables whose keys version 3 changed, as version 2 wrote them.
@@ -249,7 +263,7 @@ def test_a_version_2_history_is_migrated_with_its_data(tmp_path):
         connection.executemany("INSERT INTO baselines VALUES (?, ?, ?, ?, ?, ?)", accepted)
         connection.execute("PRAGMA user_version = 2")
     with History(db) as history:
-        assert history.connection.execute("PRAGMA user_version").fetchone()[0] == 3
+        assert history.connection.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
         assert history.integrity() == "ok"
         assert set(history.cases_frame().code) == {"sphbench"}
         assert history.metrics_frame().drop(columns="code").equals(metrics_before)

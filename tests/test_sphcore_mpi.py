@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -26,7 +27,7 @@ from sphbench.cases import catalogue, load_case
 from sphbench.cli import main as sphbench_main
 from sphbench.codes.sphcore import mpirun_command, mpirun_environment, not_distributed
 from test_sphcore import SPHCORE, TIMEOUT, write_namelist
-from test_sphcore_production import STATE_FIELDS, sod
+from test_sphcore_production import sod
 
 pytestmark = [
     pytest.mark.skipif(SPHCORE is None, reason="sphcore is not built"),
@@ -236,3 +237,22 @@ def test_suite_units_with_ranks_leave_out_what_is_not_distributed():
     assert all(unit.ranks == 3 for unit in units)
     assert ("sod", 3) in names and ("evrard", 3) not in names and ("sr_square", 2) not in names
     assert all(not_distributed(load_case(case), dim) is None for case, dim in names)
+
+
+def test_balancing_changes_no_bit(tmp_path):
+    """balance_threshold = 1 balances the key ranges every 10 steps (the
+    slowest rank is never faster than the mean): the run still gives the
+    single-process bits, and says how often it balanced."""
+    particles, options = sod(2, 48)
+    from test_sphcore import option_entries, prepare
+    prepare(tmp_path, particles, options, 0.15)
+    entries = dict(option_entries(options), ic_file="ic.hdf5", output_file="final.hdf5",
+                   t_end=0.15, balance_threshold=1.0)
+    param_file = write_namelist(tmp_path / "run.nml", entries)
+    expected = final_state(_run(param_file, None, 1))
+    assert int(expected["RestartData/Step"]) >= 25
+    result = run_ranks(param_file, 3)
+    assert result.returncode == 0, result.stderr[-2000:]
+    balancings = int(re.search(r"(\d+) balancings", result.stdout).group(1))
+    assert balancings >= 2, result.stdout[-1000:]
+    assert_identical(final_state(tmp_path / "final.hdf5"), expected, "balanced every 10 steps")
