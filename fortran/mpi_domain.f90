@@ -358,12 +358,17 @@ contains
     call MPI_Allgather(box, 7, MPI_DOUBLE_PRECISION, dom%boxes, 7, MPI_DOUBLE_PRECISION, dom%comm)
     dom%comm_seconds = dom%comm_seconds + (MPI_Wtime() - start)
 
-    ! Each owned particle goes to every other rank whose box it is near.
+    ! Each owned particle goes to every other rank whose box it is near; a
+    ! rank whose box is beyond the reach of this rank's whole box is skipped,
+    ! so the cost is O(N_r) times the number of neighbouring ranks.
     dom%send_count = 0
     allocate (wanted(owned*max(dom%ranks - 1, 1)))
     k = 0
     do r = 0, dom%ranks - 1
       if (r == dom%rank .or. dom%boxes(1, r) > dom%boxes(4, r)) cycle
+      if (box_gap(opt, nd, dom%boxes(:, dom%rank), dom%boxes(:, r)) >= dom%thicken* &
+          (halo_h_factor*dom%support*max(dom%boxes(7, dom%rank), dom%boxes(7, r)) &
+           + dom%drift_allowance)) cycle
       do a = 1, owned
         if (box_distance(opt, nd, snap%x(1:nd, a), dom%boxes(:, r)) &
             < dom%thicken*(halo_h_factor*dom%support*max(snap%h(a), dom%boxes(7, r)) &
@@ -399,6 +404,28 @@ contains
     dom%ids = snap%ids(1:snap%n)
     dom%failure_agreed = .false.
   end subroutine build_halo
+
+  !> Distance between two boxes (lower corners b(1:3), upper b(4:6); 0 when
+  !> they overlap), by the minimum image on periodic axes: no point of one
+  !> is nearer to the other.
+  pure real(dp) function box_gap(opt, nd, b, c) result(d)
+    type(sph_options_t), intent(in) :: opt
+    integer, intent(in) :: nd
+    real(dp), intent(in) :: b(:), c(:)
+    real(dp) :: gap, length
+    integer :: ax
+    d = 0.0_dp
+    do ax = 1, nd
+      gap = max(0.0_dp, c(ax) - b(3 + ax), b(ax) - c(3 + ax))
+      if (opt%boundary(ax) == BOUNDARY_PERIODIC) then
+        length = opt%upper(ax) - opt%lower(ax)
+        gap = min(gap, max(0.0_dp, c(ax) - (b(3 + ax) + length), (b(ax) + length) - c(3 + ax)), &
+                  max(0.0_dp, c(ax) - (b(3 + ax) - length), (b(ax) - length) - c(3 + ax)))
+      end if
+      d = d + gap*gap
+    end do
+    d = sqrt(d)
+  end function box_gap
 
   !> Distance from p to a box (lower corner b(1:3), upper b(4:6)), by the
   !> minimum image on periodic axes.
@@ -547,6 +574,10 @@ contains
     worst = -huge(1.0_dp)
     do r = 0, dom%ranks - 1
       if (r == dom%rank .or. dom%boxes(1, r) > dom%boxes(4, r)) cycle
+      ! No particle of this rank can be short of a rank whose box is farther
+      ! than the largest need.
+      if (box_gap(opt, nd, dom%boxes(:, dom%rank), dom%boxes(:, r)) >= iterate_allowance* &
+          dom%support*max(maxval(s%h(1:s%n - s%halo)), h_max(r)) + 2.0_dp*drift) cycle
       do a = 1, s%n - s%halo
         distance = box_distance(opt, nd, dom%start_x(1:nd, a), dom%boxes(:, r))
         reach = dom%thicken*(halo_h_factor*dom%support*max(dom%start_h(a), dom%boxes(7, r)) &

@@ -36,10 +36,13 @@ pytestmark = [
 ]
 
 #: Cases of the default run: every dimension, open, periodic and mirror
-#: boundaries, frozen particles, uniform gravity, switches, matrix gradients.
-QUICK = {("sod", 1), ("sod", 2), ("sod", 3), ("toro3", 1), ("wall_shock", 3), ("sedov", 2),
-         ("kh_triggered", 2), ("rayleigh_taylor", 2), ("gresho", 2), ("noh", 3),
-         ("shock_bubble", 2), ("sine_advection", 1)}
+#: boundaries, frozen particles, uniform gravity, a point explosion.
+QUICK = {("sod", 1), ("sod", 3), ("wall_shock", 3), ("sedov", 2), ("kh_triggered", 2),
+         ("rayleigh_taylor", 2), ("shock_bubble", 2), ("sine_advection", 1)}
+#: (ranks, threads per rank) against one process on one thread: the default
+#: run's, and the nightly tier's (up to 8 ranks, and 2 threads per rank).
+QUICK_LAYOUTS = ((1, 1), (2, 1), (3, 1), (4, 1))
+NIGHTLY_LAYOUTS = QUICK_LAYOUTS + ((8, 1), (2, 2), (4, 2))
 
 #: Steps a case's comparison takes at least (t_end grows until it does).
 MIN_STEPS = 5
@@ -58,6 +61,7 @@ def final_state(path: Path) -> dict:
         order = np.argsort(group["ParticleIDs"][...], kind="stable")
         state = {name: group[name][...][order] for name in group}
         state.update({f"RestartData/{k}": v for k, v in f["RestartData"].attrs.items()})
+        state["Header/Time"] = f["Header"].attrs["Time"]
     return state
 
 
@@ -71,7 +75,8 @@ def assert_identical(got: dict, expected: dict, label: str) -> None:
 
 def case_params(tmp_path: Path, name: str, dim: int, fraction: float = 0.05) -> Path:
     """`sphbench ic` for the case (3D at half its resolution), run to
-    `fraction` of its t_end, logging every step."""
+    `fraction` of its t_end, logging every step and with a snapshot every
+    other step."""
     case = load_case(name)
     resolution = case.default_resolution(dim) // (2 if dim == 3 else 1)
     t_end = fraction*float(case.parameters["t_end"])
@@ -80,8 +85,9 @@ def case_params(tmp_path: Path, name: str, dim: int, fraction: float = 0.05) -> 
             "--namelist", str(tmp_path / "params.nml")]
     assert sphbench_main(argv) == 0
     text = (tmp_path / "params.nml").read_text()
-    (tmp_path / "params.nml").write_text(
-        text.replace("\n/\n", "\n  log_every = 1\n  log_file = 'log.csv'\n/\n"))
+    (tmp_path / "params.nml").write_text(text.replace(
+        "\n/\n", "\n  log_every = 1\n  log_file = 'log.csv'\n  snapshot_every_steps = 2\n"
+        "  snapshot_prefix = 'snap'\n/\n"))
     return tmp_path / "params.nml"
 
 
@@ -99,12 +105,16 @@ def _catalogue():
         for dim in sorted(case.dims):
             if not float(case.parameters["t_end"]) > 0.0:
                 continue
-            marks = () if (case.name, dim) in QUICK else (pytest.mark.nightly,)
-            yield pytest.param(case.name, dim, id=f"{case.name}-{dim}d", marks=marks)
+            if (case.name, dim) in QUICK:
+                yield pytest.param(case.name, dim, QUICK_LAYOUTS, id=f"{case.name}-{dim}d")
+            yield pytest.param(case.name, dim, NIGHTLY_LAYOUTS, id=f"{case.name}-{dim}d-all",
+                               marks=pytest.mark.nightly)
 
 
-@pytest.mark.parametrize("name, dim", list(_catalogue()))
-def test_catalogue_case_is_the_same_bits_on_any_number_of_ranks(tmp_path, name, dim):
+@pytest.mark.parametrize("name, dim, layouts", list(_catalogue()))
+def test_catalogue_case_is_the_same_bits_on_any_number_of_ranks(tmp_path, name, dim, layouts):
+    """Every field of every snapshot (one each other step and the final one)
+    and the log of conserved totals, against one process on one thread."""
     refused = not_distributed(load_case(name), dim)
     if refused:
         # Refused up front on every rank, once, naming what is not distributed yet.
@@ -125,13 +135,21 @@ def test_catalogue_case_is_the_same_bits_on_any_number_of_ranks(tmp_path, name, 
         fraction = min(1.0, 4.0*fraction)
     expected_log = (tmp_path / "log.csv").read_text()
     assert int(expected["RestartData/Step"]) >= 2, f"{name}: too few steps"
-    for ranks in (1, 2, 3, 4):
-        result = run_ranks(param_file, ranks)
-        assert result.returncode == 0, f"ranks {ranks}: {result.stderr[-2000:]}"
-        got = final_state(next(tmp_path.glob("*final.hdf5")))
-        assert_identical(got, expected, f"{name}-{dim}d on {ranks} ranks")
+    numbered = sorted(tmp_path.glob("snap_*.hdf5"))
+    assert len(numbered) >= 2
+    snapshots = {path.name: final_state(path) for path in numbered}
+    for ranks, threads in layouts:
+        for path in numbered:
+            path.unlink()
+        result = run_ranks(param_file, ranks, threads)
+        label = f"{name}-{dim}d on {ranks} ranks x {threads} threads"
+        assert result.returncode == 0, f"{label}: {result.stderr[-2000:]}"
+        assert_identical(final_state(next(tmp_path.glob("*final.hdf5"))), expected, label)
+        assert sorted(p.name for p in tmp_path.glob("snap_*.hdf5")) == sorted(snapshots)
+        for file_name, state in snapshots.items():
+            assert_identical(final_state(tmp_path / file_name), state, f"{label}, {file_name}")
         # Totals summed in ID order on rank 0: the same numbers as one process.
-        assert (tmp_path / "log.csv").read_text() == expected_log, f"log on {ranks} ranks"
+        assert (tmp_path / "log.csv").read_text() == expected_log, f"log, {label}"
 
 
 def test_ranks_and_threads_together(tmp_path):

@@ -1,0 +1,97 @@
+"""A written scaling estimate of sphcore over MPI ranks, from measured inputs.
+
+    .venv/bin/python benchmarks/mpi_scaling_model.py [--update-seconds S] [--halo-width W]
+        [--bytes-per-halo-particle B] [--bandwidth GBPS] [--latency US]
+
+A model, not a measurement: one rank per core, cubic domains of N_r
+particles on a lattice, a halo of width W spacings on each face (measured:
+about 3 for M4 at eta 1.2 in the periodic box, `benchmarks/test_bench_mpi.py`),
+each halo particle costing B bytes per step (its state when the halo is built,
+its density-pass fields when refreshed; measured about 300), and a network
+of the given bandwidth per rank and latency per message.  Per step a rank
+computes for its N_r particles (S seconds per particle update on one core,
+measured 1x1 on the box), carries its halo (C updates each: the drift, the
+grid and the copies; measured as the core time of 2 ranks over that of the
+owned particles alone, which also holds the two ranks' contention for
+memory, so it is an upper bound), exchanges the halo with its
+26 neighbours (bandwidth and latency), and takes part in the step's
+collectives (about 12 allreduce/allgather/alltoall, each 2 log2(R) latencies;
+the alltoalls also R latencies).  The halo selection tests each owned
+particle against the boxes of the neighbouring ranks only (the others are
+skipped box against box): N_r min(R - 1, 26) tests of about 5 ns each, plus
+R box-box tests.
+
+What the model leaves out, and which bounds the real scaling: load imbalance
+(the ranges are balanced on measured times, at most every 10 steps), the
+balancing itself (rank 0 gathers and sorts all keys: O(N) memory on one rank,
+fine to ~1e8 particles), the gathered snapshots (rank 0 holds all particles:
+O(N) memory and a serial write), and self-gravity, which is not distributed
+yet.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+
+def step_seconds(n_rank: float, ranks: int, update_seconds: float, halo_width: float,
+                 bytes_per_halo: float, bandwidth: float, latency: float, halo_cost: float,
+                 box_test_seconds: float = 5e-9) -> dict:
+    side = n_rank ** (1.0 / 3.0)
+    halo = (side + 2.0 * halo_width) ** 3 - n_rank if ranks > 1 else 0.0
+    compute = update_seconds * (n_rank + halo_cost * halo)
+    neighbours = min(26, ranks - 1)
+    exchange = (halo * bytes_per_halo / bandwidth + 2 * neighbours * latency) if ranks > 1 else 0.0
+    collectives = (12 * 2 * math.log2(ranks) * latency + 3 * ranks * latency) if ranks > 1 else 0.0
+    selection = (n_rank * min(ranks - 1, 26) + ranks) * box_test_seconds
+    total = compute + exchange + collectives + selection
+    return {"halo_fraction": halo / n_rank, "compute": compute, "exchange": exchange,
+            "collectives": collectives, "selection": selection, "total": total}
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--update-seconds", type=float, default=5.7e-6,
+                        help="seconds per particle update on one core (1x1 box 1e6, M4)")
+    parser.add_argument("--halo-width", type=float, default=3.0,
+                        help="halo width in particle spacings")
+    parser.add_argument("--bytes-per-halo-particle", type=float, default=300.0)
+    parser.add_argument("--halo-cost", type=float, default=0.6,
+                        help="cost of a halo particle in particle updates")
+    parser.add_argument("--bandwidth", type=float, default=12.5,
+                        help="network bandwidth per rank, GB/s (100 Gb/s InfiniBand)")
+    parser.add_argument("--latency", type=float, default=2.0, help="message latency, us")
+    args = parser.parse_args(argv)
+    common = dict(update_seconds=args.update_seconds, halo_width=args.halo_width,
+                  bytes_per_halo=args.bytes_per_halo_particle, bandwidth=args.bandwidth * 1e9,
+                  latency=args.latency * 1e-6, halo_cost=args.halo_cost)
+    rank_counts = (1, 8, 64, 512, 1000)
+
+    print("A model (no load imbalance, no balancing, no snapshots): an upper bound")
+    print("Weak scaling, 1e6 particles per rank (efficiency = step time on 1 rank / on R)")
+    print(f"{'R':>6} {'halo/N_r':>9} {'compute s':>10} {'exchange s':>11} {'collect. s':>11} "
+          f"{'select. s':>10} {'efficiency':>10}")
+    one = step_seconds(1e6, 1, **common)["total"]
+    for ranks in rank_counts:
+        r = step_seconds(1e6, ranks, **common)
+        print(f"{ranks:6d} {r['halo_fraction']:9.3f} {r['compute']:10.3f} {r['exchange']:11.4f} "
+              f"{r['collectives']:11.5f} {r['selection']:10.3f} {one / r['total']:10.2f}")
+
+    total = 1e8
+    print()
+    print(f"Strong scaling, {total:.0e} particles (efficiency = T(1) / (R T(R)))")
+    print(f"{'R':>6} {'N_r':>9} {'halo/N_r':>9} {'step s':>9} {'efficiency':>10}")
+    serial = step_seconds(total, 1, **common)["total"]
+    for ranks in rank_counts:
+        r = step_seconds(total / ranks, ranks, **common)
+        print(f"{ranks:6d} {total / ranks:9.2e} {r['halo_fraction']:9.3f} {r['total']:9.3f} "
+              f"{serial / (ranks * r['total']):10.2f}")
+    print()
+    print("Published, for comparison: SWIFT, over 60 % strong-scaling efficiency for a "
+          "512-fold increase in cores (Schaller et al. 2016, PASC16, arXiv:1606.02738); weak "
+          "scaling losing 25 % from 1 to 4096 cores (Borrow et al. 2018, arXiv:1807.01341).")
+
+
+if __name__ == "__main__":
+    main()
