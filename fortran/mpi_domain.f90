@@ -63,6 +63,7 @@ module sph_mpi_domain
     procedure :: frame => domain_frame
     procedure :: exchange_values => domain_exchange_values
     procedure :: agree => domain_agree
+    procedure :: any_process => domain_any
   end type domain_t
 
   !> Per-particle fields that travel with a particle: x, v, acc (ndim each)
@@ -593,6 +594,13 @@ contains
       status = SPH_ERR_HALO
     end if
   end subroutine check_reach
+
+  !> Whether `flag` holds on any rank.
+  logical function domain_any(self, flag)
+    class(domain_t), intent(inout) :: self
+    logical, intent(in) :: flag
+    call MPI_Allreduce(flag, domain_any, 1, MPI_LOGICAL, MPI_LOR, self%comm)
+  end function domain_any
 
   !> The failure of the lowest failing rank, on every rank.
   subroutine domain_agree(self, status, message)

@@ -775,6 +775,8 @@ program sphcore
   type(snapshot_t), target :: whole
   type(snapshot_t), pointer :: view
   logical :: distributed
+  !> Started by an MPI launcher (mpirun, srun, ...): MPI is initialised.
+  logical :: launched
   !> The rank's seconds in its steps since the last balancing (the cost).
   real(dp) :: step_seconds
   integer :: steps_since_balance
@@ -814,8 +816,13 @@ program sphcore
     error stop EXIT_USAGE, quiet=.true.
   end if
 
-  call MPI_Init()
-  call domain_start(dom)
+  ! MPI only under an MPI launcher: a singleton MPI_Init costs 0.4 s (OpenMPI
+  ! 4.1 on this machine), more than a short run itself.
+  launched = launched_by_mpi()
+  if (launched) then
+    call MPI_Init()
+    call domain_start(dom)
+  end if
   ! Every rank reads the same input: an input error ends all of them alike.
   ! ------------------------------------------------------------ input
   call read_parameters(trim(param_file), par, status, message)
@@ -1133,7 +1140,7 @@ program sphcore
   if (wall > 0.0_dp) write (output_unit, '(a,es10.3)') 'sphcore: particle updates per second ', &
     real(count(view%frozen == 0), dp)*real(sum(limit_count), dp)/wall
   write (output_unit, '(a)') 'sphcore: wrote '//trim(par%output_file)
-  call MPI_Finalize()
+  if (launched) call MPI_Finalize()
 
 contains
 
@@ -1161,6 +1168,20 @@ contains
     error stop code, quiet=.true.
   end subroutine die
 
+  !> Whether an MPI launcher started this process: the rank variables of
+  !> OpenMPI, of PMI (MPICH, Intel MPI, Slurm) and of PMIx.
+  logical function launched_by_mpi()
+    character(len=*), parameter :: names(5) = [character(len=20) :: 'OMPI_COMM_WORLD_SIZE', &
+                                               'PMI_SIZE', 'PMI_RANK', 'PMIX_RANK', &
+                                               'MV2_COMM_WORLD_SIZE']
+    integer :: k, length, found
+    launched_by_mpi = .false.
+    do k = 1, size(names)
+      call get_environment_variable(trim(names(k)), length=length, status=found)
+      if (found == 0) launched_by_mpi = .true.
+    end do
+  end function launched_by_mpi
+
   !> `view`: all particles, on rank 0 gathered from every rank (in ID order)
   !> when distributed (a collective call); otherwise this process's own.
   subroutine gathered_view()
@@ -1180,7 +1201,6 @@ contains
     if (par%self_gravity /= 'none') what = what//', self_gravity = '//trim(par%self_gravity)
     if (par%external_potential /= 'none') &
       what = what//', external_potential = '//trim(par%external_potential)
-    if (par%volume /= 'mass') what = what//', volume = '//trim(par%volume)
     if (par%accretion_radius > 0.0_dp) what = what//', accretion_radius > 0'
     if (len(what) > 0) call die(EXIT_USAGE, trim(param_file)//': '//what(3:)// &
                                 ': not supported with more than one MPI rank yet')

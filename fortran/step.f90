@@ -86,6 +86,8 @@ module sph_step
     !> Every process learns the first failure of any (status and message),
     !> so that all of them return from the same point.
     procedure(agree_hook), deferred :: agree
+    !> Whether `flag` holds on any process (every process gets the answer).
+    procedure(any_hook), deferred :: any_process
   end type halo_exchanger_t
 
   abstract interface
@@ -115,6 +117,11 @@ module sph_step
       integer, intent(inout) :: status
       character(len=*), intent(inout) :: message
     end subroutine agree_hook
+    logical function any_hook(self, flag)
+      import :: halo_exchanger_t
+      class(halo_exchanger_t), intent(inout) :: self
+      logical, intent(in) :: flag
+    end function any_hook
   end interface
 
   !> Cell side of the neighbour grids as a fraction of the search radius of
@@ -224,10 +231,13 @@ contains
     local_part: block
       call build_grid(work%grid, opt, s%n, s%x, cell_fraction*support*1.1_dp*frame%h_min, &
                       status, message, frame=frame)
+      ! pressure_weights may exchange the halo: all processes must get there.
+      if (present(exchanger) .and. opt%volume == VOLUME_PRESSURE) &
+        call exchanger%agree(status, message)
       if (status /= SPH_OK) exit local_part
 
       if (opt%volume == VOLUME_PRESSURE) then
-        call pressure_weights(opt, s, u, info, status, message)
+        call pressure_weights(opt, s, u, info, status, message, exchanger)
         if (status /= SPH_OK) exit local_part
         call density_pass(work%volume_weight)
       else
@@ -575,24 +585,37 @@ contains
   !> not yet positive (initial conditions), it first comes from the standard
   !> density; a particle without pressure (u = 0) is an error, since X = 0
   !> gives it no volume.
-  subroutine pressure_weights(opt, s, u, info, status, message)
+  subroutine pressure_weights(opt, s, u, info, status, message, exchanger)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
     real(dp), intent(in) :: u(:)
     type(step_info_t), intent(inout) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    !> Distributed: the halo's pressures are its owners' (copied with the
+    !> halo, or refreshed after the preliminary pass), so X is too.
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
+    real(dp), allocatable :: no_fields(:, :)
+    logical :: preliminary
     integer :: a
     status = SPH_OK
     message = ''
-    if (.not. all(s%pressure(1:s%n) > 0.0_dp .and. ieee_is_finite(s%pressure(1:s%n)))) then
+    preliminary = .not. all(s%pressure(1:s%n) > 0.0_dp .and. ieee_is_finite(s%pressure(1:s%n)))
+    if (present(exchanger)) preliminary = exchanger%any_process(preliminary)
+    if (preliminary) then
       call compute_density(opt, work%grid, s%n, s%x, s%v, s%mass, s%mass, s%frozen, s%h, &
                            s%rho, s%omega, work%kappa, s%divv, work%shear2, work%matrix, &
                            work%velocity_gradient, work%failure, info%h_iterations, &
-                           status, message)
+                           status, message, active=s%n - s%halo)
+      if (status == SPH_OK) call ideal_gas(opt%gamma, s%rho(1:s%n), u(1:s%n), &
+                                           s%pressure(1:s%n), s%sound_speed(1:s%n))
+      if (present(exchanger)) then
+        call exchanger%agree(status, message)
+        if (status /= SPH_OK) return
+        allocate (no_fields(0, s%n))
+        call exchanger%exchange_values(opt, s, no_fields, status, message)
+      end if
       if (status /= SPH_OK) return
-      call ideal_gas(opt%gamma, s%rho(1:s%n), u(1:s%n), s%pressure(1:s%n), &
-                     s%sound_speed(1:s%n))
     end if
     do a = 1, s%n
       if (.not. (s%pressure(a) > 0.0_dp .and. ieee_is_finite(s%pressure(a)))) then

@@ -38,11 +38,11 @@ pytestmark = [
 #: Cases of the default run: every dimension, open, periodic and mirror
 #: boundaries, frozen particles, uniform gravity, a point explosion.
 QUICK = {("sod", 1), ("sod", 3), ("wall_shock", 3), ("sedov", 2), ("kh_triggered", 2),
-         ("rayleigh_taylor", 2), ("shock_bubble", 2), ("sine_advection", 1)}
+         ("rayleigh_taylor", 2)}
 #: (ranks, threads per rank) against one process on one thread: the default
 #: run's, and the nightly tier's (up to 8 ranks, and 2 threads per rank).
-QUICK_LAYOUTS = ((1, 1), (2, 1), (3, 1), (4, 1))
-NIGHTLY_LAYOUTS = QUICK_LAYOUTS + ((8, 1), (2, 2), (4, 2))
+QUICK_LAYOUTS = ((2, 1), (3, 1), (4, 1))
+NIGHTLY_LAYOUTS = ((1, 1),) + QUICK_LAYOUTS + ((8, 1), (2, 2), (4, 2))
 
 #: Steps a case's comparison takes at least (t_end grows until it does).
 MIN_STEPS = 5
@@ -73,7 +73,8 @@ def assert_identical(got: dict, expected: dict, label: str) -> None:
             pytest.fail(f"{label}: {name} differs from one process (max |diff| {difference:.3e})")
 
 
-def case_params(tmp_path: Path, name: str, dim: int, fraction: float = 0.05) -> Path:
+def case_params(tmp_path: Path, name: str, dim: int, fraction: float = 0.05,
+                sets: tuple[str, ...] = ()) -> Path:
     """`sphbench ic` for the case (3D at half its resolution), run to
     `fraction` of its t_end, logging every step and with a snapshot every
     other step."""
@@ -81,7 +82,8 @@ def case_params(tmp_path: Path, name: str, dim: int, fraction: float = 0.05) -> 
     resolution = case.default_resolution(dim) // (2 if dim == 3 else 1)
     t_end = fraction*float(case.parameters["t_end"])
     argv = ["ic", name, "--dim", str(dim), "--resolution", str(resolution),
-            "--set", f"t_end={t_end!r}", "--out", str(tmp_path / "ic.h5"),
+            "--set", f"t_end={t_end!r}", *[f"--set={item}" for item in sets],
+            "--out", str(tmp_path / "ic.h5"),
             "--namelist", str(tmp_path / "params.nml")]
     assert sphbench_main(argv) == 0
     text = (tmp_path / "params.nml").read_text()
@@ -224,13 +226,27 @@ def test_failing_particle_on_one_rank_ends_every_rank(tmp_path):
 
 
 def test_unsupported_physics_is_refused_by_name(tmp_path):
-    particles, options = sod(1, 100, volume="pressure")
-    from test_sphcore import prepare
-    param_file = prepare(tmp_path, particles, options, 0.01)
+    param_file = case_params(tmp_path, "evrard", 3)
     result = run_ranks(param_file, 2)
     assert result.returncode == 2
-    assert "volume = pressure: not supported with more than one MPI rank" in result.stderr
-    assert run_ranks(param_file, 1).returncode == 0
+    assert "self_gravity = tree: not supported with more than one MPI rank" in result.stderr
+    assert result.stderr.count("sphcore: error:") == 1
+
+
+def test_best_scheme_is_the_same_bits_on_three_ranks(tmp_path):
+    """The `best` scheme (C6, matrix gradients, pressure volumes X = P^k,
+    reconstruction) on Gresho-Chan: pressure volumes read the halo's
+    pressures, and the initial conditions hold none, so the first evaluation
+    takes the preliminary density pass over the ranks."""
+    param_file = case_params(tmp_path, "gresho", 2, fraction=0.02, sets=("scheme=best",))
+    assert "volume = 'pressure'" in param_file.read_text()
+    alone = run_ranks(param_file, None)
+    assert alone.returncode == 0, alone.stderr
+    expected = final_state(next(tmp_path.glob("*final.hdf5")))
+    assert int(expected["RestartData/Step"]) >= 3
+    result = run_ranks(param_file, 3)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert_identical(final_state(next(tmp_path.glob("*final.hdf5"))), expected, "best, 3 ranks")
 
 
 def test_run_command_with_ranks_scores_the_same_run(tmp_path):

@@ -89,8 +89,6 @@ def not_distributed(case: Case, dim: int) -> str | None:
         return f"self_gravity = {options.self_gravity}"
     if options.external_potential != "none":
         return f"external_potential = {options.external_potential}"
-    if options.volume != "mass":
-        return f"volume = {options.volume}"
     return None
 
 
