@@ -74,7 +74,8 @@ contains
                     sink_radius, sink_softening, sink_potential, sinks)
     call require_newtonian(status, message)
     if (status /= SPH_OK) return
-    call require_something(n, ns, status, message)
+    ! Distributed, one rank may hold no particle: the run as a whole must.
+    if (.not. present(exchanger)) call require_something(n, ns, status, message)
     if (present(halo)) s%halo = halo
     if (status == SPH_OK) call check_state(active_options, s, status, message)
     if (status == SPH_OK) call check_sinks(active_options, sinks, status, message)
@@ -123,7 +124,8 @@ contains
                     sink_radius, sink_softening, sink_potential, sinks)
     call require_newtonian(status, message)
     if (status /= SPH_OK) return
-    call require_something(n, ns, status, message)
+    ! Distributed, one rank may hold no particle: the run as a whole must.
+    if (.not. present(exchanger)) call require_something(n, ns, status, message)
     if (present(exchanger)) call exchanger%agree(status, message)
     if (status /= SPH_OK) return
     if (present(halo)) s%halo = halo

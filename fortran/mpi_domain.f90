@@ -145,7 +145,7 @@ contains
     integer :: axis, n, r, total, k
     integer(i8), allocatable :: keys(:), all_keys(:)
     real(dp), allocatable :: all_cost(:)
-    integer, allocatable :: counts(:), displs(:), order(:)
+    integer, allocatable :: counts(:), displs(:), order(:), first(:)
     real(dp) :: lower(3), upper(3), weights(1), accumulated, target
     real(dp), allocatable :: cost_of(:)
 
@@ -192,21 +192,37 @@ contains
       end do
       order(1:total) = [(k, k=1, total)]
       call merge_sort(total, all_keys, order)
-      dom%splitters(0) = 0_i8
-      dom%splitters(dom%ranks) = huge(1_i8)
+      ! first(r): the first particle (in key order) of rank r, where the
+      ! cumulative cost passes r / ranks of the total; then at least one
+      ! particle per rank (while there are as many particles as ranks).
+      allocate (first(0:dom%ranks))
+      first(0) = 1
+      first(dom%ranks) = total + 1
       accumulated = 0.0_dp
       r = 1
       target = sum(all_cost(1:total))/dom%ranks
       do k = 1, total
         do while (r < dom%ranks .and. accumulated >= target*r)
-          dom%splitters(r) = all_keys(order(k))
+          first(r) = k
           r = r + 1
         end do
         accumulated = accumulated + all_cost(order(k))
       end do
       do while (r < dom%ranks)
-        dom%splitters(r) = huge(1_i8)
+        first(r) = total + 1
         r = r + 1
+      end do
+      do r = 1, dom%ranks - 1
+        first(r) = min(max(first(r), first(r - 1) + 1), total + 1 - (dom%ranks - r))
+      end do
+      dom%splitters(0) = 0_i8
+      dom%splitters(dom%ranks) = huge(1_i8)
+      do r = 1, dom%ranks - 1
+        if (first(r) <= total .and. first(r) >= 1) then
+          dom%splitters(r) = all_keys(order(first(r)))
+        else
+          dom%splitters(r) = huge(1_i8)
+        end if
       end do
     end if
     call MPI_Bcast(dom%splitters, dom%ranks + 1, MPI_INTEGER8, 0, dom%comm)
@@ -366,6 +382,8 @@ contains
     allocate (wanted(owned*max(dom%ranks - 1, 1)))
     k = 0
     do r = 0, dom%ranks - 1
+      ! (A rank without particles, this one or r, has an empty box.)
+      if (owned == 0) exit
       if (r == dom%rank .or. dom%boxes(1, r) > dom%boxes(4, r)) cycle
       if (box_gap(opt, nd, dom%boxes(:, dom%rank), dom%boxes(:, r)) >= dom%thicken* &
           (halo_h_factor*dom%support*max(dom%boxes(7, dom%rank), dom%boxes(7, r)) &
@@ -574,6 +592,7 @@ contains
     ! The largest shortfall (needed - distance) of a pair the halo missed.
     worst = -huge(1.0_dp)
     do r = 0, dom%ranks - 1
+      if (s%n - s%halo == 0) exit
       if (r == dom%rank .or. dom%boxes(1, r) > dom%boxes(4, r)) cycle
       ! No particle of this rank can be short of a rank whose box is farther
       ! than the largest need.

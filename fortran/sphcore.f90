@@ -777,7 +777,8 @@ program sphcore
   logical :: distributed
   !> Started by an MPI launcher (mpirun, srun, ...): MPI is initialised.
   logical :: launched
-  !> The rank's seconds in its steps since the last balancing (the cost).
+  !> The rank's seconds of work in the core's steps since the last
+  !> balancing, its waits for the other ranks left out (the cost).
   real(dp) :: step_seconds
   integer :: steps_since_balance
   !> Seconds of this rank in distributed steps, and in the core's step
@@ -936,6 +937,10 @@ program sphcore
   if (distributed) then
     ! Rank 0 keeps the header fields for the gathered state; each rank keeps
     ! a share of the file's particles, then the key ranges are balanced.
+    ! One process refuses an empty file in its first evaluation; a rank
+    ! without particles is normal here, so the whole file is checked now.
+    if (n < 1 .and. ns < 1) call die(EXIT_USAGE, 'initial conditions '//trim(par%ic_file)// &
+                                     ': need at least one particle or sink')
     if (dom%rank == 0) whole = snap
     call share_out(dom, snap)
     call balance(dom, opt, snap, 1.0_dp)
@@ -1246,7 +1251,7 @@ contains
   !> ranks' times differ by more than a fifth.
   subroutine distributed_step()
     type(snapshot_t) :: backup
-    real(dp) :: thicken, started, slowest, mean, core_started
+    real(dp) :: thicken, started, slowest, mean, core_started, waited
     started = MPI_Wtime()
     backup = snap
     thicken = 1.0_dp
@@ -1254,6 +1259,7 @@ contains
       call build_halo(dom, opt, snap, dt, thicken)
       n = snap%n
       core_started = MPI_Wtime()
+      waited = dom%comm_seconds
       call driver_step(dt, nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, snap%dudt, &
                        snap%h, snap%rho, snap%omega, snap%pressure, snap%sound_speed, &
                        snap%alpha, snap%alpha_u, snap%divv, snap%potential, snap%frozen, &
@@ -1261,6 +1267,11 @@ contains
                        snap%sink_torque, snap%sink_mass, snap%sink_radius, snap%sink_softening, &
                        snap%sink_potential, info, status, message, halo=dom%halo, exchanger=dom)
       core_seconds = core_seconds + (MPI_Wtime() - core_started)
+      ! The cost for balancing: the rank's own work, not its waits for the
+      ! others (in the halo refresh), nor the time outside the core's step
+      ! (rank 0 writing logs and snapshots would otherwise look costly or,
+      ! for the others waiting for it, make them look so).
+      step_seconds = step_seconds + (MPI_Wtime() - core_started) - (dom%comm_seconds - waited)
       call dom%agree(status, message)
       if (status /= SPH_ERR_HALO) exit
       snap = backup
@@ -1270,7 +1281,6 @@ contains
     call drop_halo(dom, snap)
     call reduce_step_info(dom, info)
     dom%steps = dom%steps + 1
-    step_seconds = step_seconds + (MPI_Wtime() - started)
     steps_since_balance = steps_since_balance + 1
     if (status /= SPH_OK) then
       n = snap%n

@@ -211,8 +211,9 @@ contains
 
     call ensure_workspace(opt, s%n, sinks%n, status, message)
     if (status /= SPH_OK) return
-    if (s%n == 0) then
-      ! Point masses alone (an N-body run): gravity only.
+    if (s%n == 0 .and. .not. present(exchanger)) then
+      ! Point masses alone (an N-body run): gravity only.  (Distributed, a
+      ! rank may hold no particle for a while: it goes on with the others.)
       info%h_iterations = 0
       info%dt_courant = huge(1.0_dp)
       info%dt_force = huge(1.0_dp)

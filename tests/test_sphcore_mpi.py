@@ -290,3 +290,17 @@ def test_balancing_changes_no_bit(tmp_path):
     balancings = int(re.search(r"(\d+) balancings", result.stdout).group(1))
     assert balancings >= 2, result.stdout[-1000:]
     assert_identical(final_state(tmp_path / "final.hdf5"), expected, "balanced every 10 steps")
+
+
+def test_more_ranks_than_particles(tmp_path):
+    """19 particles on 22 ranks: ranks without particles take part in every
+    exchange and reduction, and the result is still one process's."""
+    particles, options = sod(1, 20)
+    assert particles.n < 22
+    from test_sphcore import prepare
+    param_file = prepare(tmp_path, particles, options, 0.05)
+    expected = final_state(_run(param_file, None, 1))
+    result = run_ranks(param_file, 22)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "IEEE" not in result.stderr
+    assert_identical(final_state(tmp_path / "final.hdf5"), expected, "22 ranks, 19 particles")
