@@ -11,9 +11,9 @@ its density-pass fields when refreshed; measured about 300), and a network
 of the given bandwidth per rank and latency per message.  Per step a rank
 computes for its N_r particles (S seconds per particle update on one core,
 measured 1x1 on the box), carries its halo (C updates each: the drift, the
-grid and the copies; measured as the core time of 2 ranks over that of the
-owned particles alone, which also holds the two ranks' contention for
-memory, so it is an upper bound), exchanges the halo with its
+grid and the copies, and here also the two ranks' contention for memory
+and the decomposition's own work, so an upper bound: from the 2-rank box at
+1e6, T(2x1) = S (N/2 + C H) gave C = 0.6 and 0.9 in two runs), exchanges the halo with its
 26 neighbours (bandwidth and latency), and takes part in the step's
 collectives (about 12 allreduce/allgather/alltoall, each 2 log2(R) latencies;
 the alltoalls also R latencies).  The halo selection tests each owned
@@ -57,7 +57,7 @@ def main(argv=None) -> None:
     parser.add_argument("--halo-width", type=float, default=3.0,
                         help="halo width in particle spacings")
     parser.add_argument("--bytes-per-halo-particle", type=float, default=300.0)
-    parser.add_argument("--halo-cost", type=float, default=0.6,
+    parser.add_argument("--halo-cost", type=float, default=0.9,
                         help="cost of a halo particle in particle updates")
     parser.add_argument("--bandwidth", type=float, default=12.5,
                         help="network bandwidth per rank, GB/s (100 Gb/s InfiniBand)")

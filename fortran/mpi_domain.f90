@@ -447,24 +447,16 @@ contains
   end function box_gap
 
   !> Distance from p to a box (lower corner b(1:3), upper b(4:6)), by the
-  !> minimum image on periodic axes.
+  !> minimum image on periodic axes: the gap to the box of the point alone.
   pure real(dp) function box_distance(opt, nd, p, b) result(d)
     type(sph_options_t), intent(in) :: opt
     integer, intent(in) :: nd
     real(dp), intent(in) :: p(:), b(:)
-    real(dp) :: gap, length
-    integer :: ax
-    d = 0.0_dp
-    do ax = 1, nd
-      gap = max(0.0_dp, b(ax) - p(ax), p(ax) - b(3 + ax))
-      if (opt%boundary(ax) == BOUNDARY_PERIODIC) then
-        length = opt%upper(ax) - opt%lower(ax)
-        gap = min(gap, max(0.0_dp, b(ax) - (p(ax) + length), (p(ax) + length) - b(3 + ax)), &
-                  max(0.0_dp, b(ax) - (p(ax) - length), (p(ax) - length) - b(3 + ax)))
-      end if
-      d = d + gap*gap
-    end do
-    d = sqrt(d)
+    real(dp) :: point(6)
+    point = 0.0_dp
+    point(1:nd) = p(1:nd)
+    point(4:3 + nd) = p(1:nd)
+    d = box_gap(opt, nd, point, b)
   end function box_distance
 
   !> Back to the owned particles only.
