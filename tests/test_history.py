@@ -2,6 +2,7 @@
 
 import math
 import sqlite3
+from pathlib import Path
 
 import pytest
 
@@ -220,6 +221,16 @@ def test_a_version_3_history_gains_the_ranks_of_each_case(tmp_path):
         run_id = _complete_run(history, dict(_entry(), code="sphcore", ranks=2))
         ranks = dict(history.connection.execute("SELECT run_id, ranks FROM cases").fetchall())
         assert ranks == {kept: None, run_id: 2}
+
+
+def test_report_names_the_ranks_of_a_distributed_run(tmp_path):
+    from sphbench.report import write_report
+    with History(tmp_path / "h.sqlite") as history:
+        run_id = _complete_run(history, _entry(), dict(_entry(), code="sphcore", ranks=2))
+        report = write_report(history, run_id, tmp_path / "report", pdf=False)
+    html = Path(report.html).read_text()
+    assert "sphcore on 2 MPI ranks" in html
+    assert "sphbench on" not in html
 
 
 # The two tables whose keys version 3 changed, as version 2 wrote them.

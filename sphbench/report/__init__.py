@@ -260,15 +260,18 @@ def build_context(history: History, run_id: int, directory: Path,
                 "verdict": comparison.verdict if comparison is not None else "not compared"})
         regressed = [r["metric"] for r in rows if r["verdict"] == "regressed"]
         gated = [r for r in rows if r["gate"] is not None]
+        ranks = getattr(case, "ranks", None)
+        # sphcore over MPI ranks (nightly --ranks R): the same code, said so.
+        code_text = case.code if _missing(ranks) else f"{case.code} on {int(ranks)} MPI ranks"
         summary.append({"anchor": anchor, "case": case.name, "dim": case.dim,
-                        "code": case.code,
+                        "code": code_text,
                         "status": case.status, "reason": case.reason or "",
                         "regressed": regressed,
                         "has_baseline": any(r["baseline"] is not None for r in rows),
                         "gated": gated})
 
         figure_list = []
-        label = _label(case.name, case.dim, case.code)
+        label = _label(case.name, case.dim, code_text)
         stored = (read_profiles(history.path.parent / case.artefacts)
                   if isinstance(case.artefacts, str) else None)
         if stored:
