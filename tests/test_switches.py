@@ -7,6 +7,8 @@ published_entropy_alpha).
 Thresholds come from the values measured on 2026-12-14 (in each docstring),
 with the margin stated there."""
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -66,6 +68,16 @@ def test_unknown_switch_name_is_a_clear_error():
                     av_switch=switch).configure()
 
 
+@functools.lru_cache(maxsize=None)
+def _largest_alpha_in_advection(dim: int, switch: str) -> float:
+    """The largest alpha of best's sine advection with this switch (each run
+    once per session: the Cullen & Dehnen reference serves both triggers)."""
+    sim, params = _simulation("sine_advection", dim, scheme="best", av_switch=switch,
+                              alpha_min=0.0)
+    assert sim.options.alpha_min == 0.0
+    return _largest_alpha(sim, params["t_end"])
+
+
 @pytest.mark.parametrize("dim", [1, 2])
 @pytest.mark.parametrize("switch", ["entropy", "entropy-noise"])
 def test_triggers_stay_silent_in_smooth_advection(dim, switch):
@@ -74,12 +86,7 @@ def test_triggers_stay_silent_in_smooth_advection(dim, switch):
     9.33e-5 (2D) for entropy, entropy-noise and cullen-dehnen alike: the Cullen &
     Dehnen part's, the triggers add nothing (E <= 2e-5, h |div v| / c <= 2.5e-4).
     Bounds: the largest alpha < 2e-4, and within 1e-9 of Cullen & Dehnen's alone."""
-    largest = {}
-    for name in (switch, "cullen-dehnen"):
-        sim, params = _simulation("sine_advection", dim, scheme="best", av_switch=name,
-                                  alpha_min=0.0)
-        assert sim.options.alpha_min == 0.0
-        largest[name] = _largest_alpha(sim, params["t_end"])
+    largest = {name: _largest_alpha_in_advection(dim, name) for name in (switch, "cullen-dehnen")}
     assert largest[switch] < 2e-4
     assert abs(largest[switch] - largest["cullen-dehnen"]) < 1e-9, largest
 
@@ -206,6 +213,4 @@ def test_rosswog2020_trigger_stays_silent_in_smooth_advection(dim):
     alpha_min = 0: measured largest alpha over the run 0 in 1D and 2D (the
     entropy violation stays below the paper's lower threshold 1e-4).  Bound:
     < 1e-12."""
-    sim, params = _simulation("sine_advection", dim, scheme="best", av_switch="rosswog2020",
-                              alpha_min=0.0)
-    assert _largest_alpha(sim, params["t_end"]) < 1e-12
+    assert _largest_alpha_in_advection(dim, "rosswog2020") < 1e-12
