@@ -1213,20 +1213,54 @@ contains
 
   !> The initial derivatives over the ranks (see distributed_step).
   subroutine distributed_derivatives()
+    call with_halo(initial=.true.)
+    if (status /= SPH_OK) then
+      if (status == SPH_ERR_INPUT .or. status == SPH_ERR_STATE .or. &
+          status == SPH_ERR_GEOMETRY) &
+        call die(EXIT_USAGE, 'initial conditions '//trim(par%ic_file)//': '//message)
+      call die(EXIT_RUN_FAILED, 'initial conditions '//trim(par%ic_file)//': '//message)
+    end if
+  end subroutine distributed_derivatives
+
+  !> The core's initial evaluation or its step of length dt on this rank's
+  !> particles and their halo, redone from a copy with a thicker halo when
+  !> the ranks find it was too thin; then the halo is dropped and the time-
+  !> step limits are taken over all ranks.  status and message are those
+  !> every rank agreed on.
+  subroutine with_halo(initial)
+    logical, intent(in) :: initial
     type(snapshot_t) :: backup
-    real(dp) :: thicken
+    real(dp) :: thicken, core_started, waited
     backup = snap
     thicken = 1.0_dp
     do
-      call build_halo(dom, opt, snap, 0.0_dp, thicken)
+      call build_halo(dom, opt, snap, merge(0.0_dp, dt, initial), thicken)
       n = snap%n
-      call driver_derivatives(nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, snap%dudt, &
-                              snap%h, snap%rho, snap%omega, snap%pressure, snap%sound_speed, &
-                              snap%alpha, snap%alpha_u, snap%divv, snap%potential, snap%frozen, &
-                              ns, snap%sink_x, snap%sink_v, snap%sink_acc, snap%sink_spin, &
-                              snap%sink_torque, snap%sink_mass, snap%sink_radius, &
-                              snap%sink_softening, snap%sink_potential, info, status, message, &
-                              halo=dom%halo, exchanger=dom)
+      core_started = MPI_Wtime()
+      waited = dom%comm_seconds
+      if (initial) then
+        call driver_derivatives(nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, &
+                                snap%dudt, snap%h, snap%rho, snap%omega, snap%pressure, &
+                                snap%sound_speed, snap%alpha, snap%alpha_u, snap%divv, &
+                                snap%potential, snap%frozen, ns, snap%sink_x, snap%sink_v, &
+                                snap%sink_acc, snap%sink_spin, snap%sink_torque, snap%sink_mass, &
+                                snap%sink_radius, snap%sink_softening, snap%sink_potential, &
+                                info, status, message, halo=dom%halo, exchanger=dom)
+      else
+        call driver_step(dt, nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, snap%dudt, &
+                         snap%h, snap%rho, snap%omega, snap%pressure, snap%sound_speed, &
+                         snap%alpha, snap%alpha_u, snap%divv, snap%potential, snap%frozen, &
+                         ns, snap%sink_x, snap%sink_v, snap%sink_acc, snap%sink_spin, &
+                         snap%sink_torque, snap%sink_mass, snap%sink_radius, &
+                         snap%sink_softening, snap%sink_potential, info, status, message, &
+                         halo=dom%halo, exchanger=dom)
+        core_seconds = core_seconds + (MPI_Wtime() - core_started)
+        ! The cost for balancing: the rank's own work, not its waits for the
+        ! others (in the halo refresh), nor the time outside the core's step
+        ! (rank 0 writing logs and snapshots would otherwise look costly or,
+        ! for the others waiting for it, make them look so).
+        step_seconds = step_seconds + (MPI_Wtime() - core_started) - (dom%comm_seconds - waited)
+      end if
       call dom%agree(status, message)
       if (status /= SPH_ERR_HALO) exit
       snap = backup
@@ -1236,56 +1270,18 @@ contains
     call drop_halo(dom, snap)
     n = snap%n
     call reduce_step_info(dom, info)
-    if (status /= SPH_OK) then
-      if (status == SPH_ERR_INPUT .or. status == SPH_ERR_STATE .or. &
-          status == SPH_ERR_GEOMETRY) &
-        call die(EXIT_USAGE, 'initial conditions '//trim(par%ic_file)//': '//message)
-      call die(EXIT_RUN_FAILED, 'initial conditions '//trim(par%ic_file)//': '//message)
-    end if
-  end subroutine distributed_derivatives
+  end subroutine with_halo
 
-  !> One step over the ranks: the halo for this step, the core's step on
-  !> this rank's particles and halo (redone with a thicker halo if it was
-  !> too thin), the time-step limits over all ranks, then every particle to
-  !> the owner of its key, and a new balance of the key ranges when the
-  !> ranks' times differ by more than a fifth.
+  !> One step over the ranks (with_halo), then every particle to the owner
+  !> of its key, and a new balance of the key ranges when the slowest rank's
+  !> work reaches balance_threshold times the mean.
   subroutine distributed_step()
-    type(snapshot_t) :: backup
-    real(dp) :: thicken, started, slowest, mean, core_started, waited
+    real(dp) :: started, slowest, mean
     started = MPI_Wtime()
-    backup = snap
-    thicken = 1.0_dp
-    do
-      call build_halo(dom, opt, snap, dt, thicken)
-      n = snap%n
-      core_started = MPI_Wtime()
-      waited = dom%comm_seconds
-      call driver_step(dt, nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, snap%dudt, &
-                       snap%h, snap%rho, snap%omega, snap%pressure, snap%sound_speed, &
-                       snap%alpha, snap%alpha_u, snap%divv, snap%potential, snap%frozen, &
-                       ns, snap%sink_x, snap%sink_v, snap%sink_acc, snap%sink_spin, &
-                       snap%sink_torque, snap%sink_mass, snap%sink_radius, snap%sink_softening, &
-                       snap%sink_potential, info, status, message, halo=dom%halo, exchanger=dom)
-      core_seconds = core_seconds + (MPI_Wtime() - core_started)
-      ! The cost for balancing: the rank's own work, not its waits for the
-      ! others (in the halo refresh), nor the time outside the core's step
-      ! (rank 0 writing logs and snapshots would otherwise look costly or,
-      ! for the others waiting for it, make them look so).
-      step_seconds = step_seconds + (MPI_Wtime() - core_started) - (dom%comm_seconds - waited)
-      call dom%agree(status, message)
-      if (status /= SPH_ERR_HALO) exit
-      snap = backup
-      thicken = 1.5_dp*thicken
-      dom%redone = dom%redone + 1
-    end do
-    call drop_halo(dom, snap)
-    call reduce_step_info(dom, info)
+    call with_halo(initial=.false.)
     dom%steps = dom%steps + 1
     steps_since_balance = steps_since_balance + 1
-    if (status /= SPH_OK) then
-      n = snap%n
-      return
-    end if
+    if (status /= SPH_OK) return
     slowest = global_max(dom, step_seconds)
     mean = global_mean(step_seconds)
     if (steps_since_balance >= BALANCE_STEPS .and. slowest >= par%balance_threshold*mean) then

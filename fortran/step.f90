@@ -70,7 +70,7 @@ module sph_step
     real(dp), allocatable :: sink_v_half(:, :)
   end type workspace_t
 
-  type(workspace_t), save, target :: work
+  type(workspace_t), save :: work
 
   !> What a distributed driver (sphcore with MPI, fortran/mpi_domain.f90)
   !> does at the two points of a derivative evaluation where the processes
