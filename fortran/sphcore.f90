@@ -973,15 +973,10 @@ program sphcore
         trim(par%ic_file)//' was written with other values of: '//changed// &
         '; the restarted run will not be the continuation of that run'
     end if
-  else if (distributed) then
-    call distributed_derivatives()
-    steps = 0
-    call gathered_view()
-    energy0 = total_energy()
-    next_output = 0
-    next_snapshot = 0
   else
-    if (relativistic) then
+    if (distributed) then
+      call with_halo(initial=.true.)
+    else if (relativistic) then
       call driver_sr_derivatives(nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, &
                                  snap%dudt, snap%h, snap%rho, snap%omega, snap%pressure, &
                                  snap%sound_speed, snap%alpha, snap%alpha_u, snap%divv, &
@@ -1002,7 +997,7 @@ program sphcore
       call die(EXIT_RUN_FAILED, 'initial conditions '//trim(par%ic_file)//': '//message)
     end if
     steps = 0
-    view => snap
+    call gathered_view()
     energy0 = total_energy()
     next_output = 0
     next_snapshot = 0
@@ -1210,17 +1205,6 @@ contains
     if (len(what) > 0) call die(EXIT_USAGE, trim(param_file)//': '//what(3:)// &
                                 ': not supported with more than one MPI rank yet')
   end subroutine refuse_unsupported
-
-  !> The initial derivatives over the ranks (see distributed_step).
-  subroutine distributed_derivatives()
-    call with_halo(initial=.true.)
-    if (status /= SPH_OK) then
-      if (status == SPH_ERR_INPUT .or. status == SPH_ERR_STATE .or. &
-          status == SPH_ERR_GEOMETRY) &
-        call die(EXIT_USAGE, 'initial conditions '//trim(par%ic_file)//': '//message)
-      call die(EXIT_RUN_FAILED, 'initial conditions '//trim(par%ic_file)//': '//message)
-    end if
-  end subroutine distributed_derivatives
 
   !> The core's initial evaluation or its step of length dt on this rank's
   !> particles and their halo, redone from a copy with a thicker halo when
