@@ -51,6 +51,7 @@ endif
 core_sources = files(
   'fortran/kinds.f90',
   'fortran/errors.f90',
+  'fortran/exact_sum.f90',
   'fortran/kernels.f90',
   'fortran/softening_tables.f90',
   'fortran/softening.f90',

@@ -28,6 +28,7 @@ module api
   use sph_softening, only: softened_shapes
   use sph_gravity_tree, only: gravity_tree_t, gravity_settings_t, gravity_stats_t, &
                               compute_gravity
+  use sph_exact_sum, only: exact_sum_t, exact_add, exact_merge, exact_value
   !$ use omp_lib, only: omp_set_num_threads, omp_get_max_threads
   implicit none
   private
@@ -38,7 +39,7 @@ module api
   public :: sr_derivatives, sr_step, sr_rates, sr_primitives, gr_metric, gr_primitives, &
             gr_primitives_at_entropy, gr_conserved_values
   public :: evaluate_part, last_step_seconds, morton_order
-  public :: softened_kernel, gravity_field, accrete
+  public :: softened_kernel, gravity_field, accrete, exact_total
 
   !> Wall time spent inside the last call of `step` (to measure the Python
   !> layer's share of a step).
@@ -631,10 +632,12 @@ contains
   !> zeta/Omega terms by the tree of sph_gravity_tree, alone (tests and
   !> benchmarks): acceleration and potential per unit mass; `counts` =
   !> nodes, leaves, multipole interactions, particle pairs summed directly.
-  subroutine gravity_field(n, x, mass, softening, zeta_over_omega, kernel, constant, &
+  !> Only the particles with wanted /= 0 get their field (the others zero).
+  subroutine gravity_field(n, x, mass, softening, zeta_over_omega, wanted, kernel, constant, &
                            opening_angle, acc, potential, counts, status, message)
     integer(c_int), intent(in) :: n, kernel
     real(c_double), intent(in) :: x(3, n), mass(n), softening(n), zeta_over_omega(n)
+    integer(c_int), intent(in) :: wanted(n)
     real(c_double), intent(in) :: constant, opening_angle
     real(c_double), intent(out) :: acc(3, n), potential(n), counts(4)
     integer(c_int), intent(out) :: status
@@ -653,13 +656,39 @@ contains
       return
     end if
     settings = gravity_settings_t(kernel=kernel, constant=constant, opening_angle=opening_angle)
-    call compute_gravity(tree, settings, n, x, mass, softening, zeta_over_omega, acc, &
-                         potential, stats, stat, message)
+    if (all(wanted /= 0)) then
+      call compute_gravity(tree, settings, n, x, mass, softening, zeta_over_omega, acc, &
+                           potential, stats, stat, message)
+    else
+      call compute_gravity(tree, settings, n, x, mass, softening, zeta_over_omega, acc, &
+                           potential, stats, stat, message, wanted=wanted /= 0)
+    end if
     status = stat
     counts = [real(stats%nodes, c_double), real(stats%leaves, c_double), &
               real(stats%multipole_interactions, c_double), &
               real(stats%particle_interactions, c_double)]
   end subroutine gravity_field
+
+  !> The exact sum of `values` (sph_exact_sum), taken in `parts` contiguous
+  !> parts that are then merged (as threads or MPI ranks would).
+  function exact_total(n, values, parts) result(total)
+    integer(c_int), intent(in) :: n, parts
+    real(c_double), intent(in) :: values(n)
+    real(c_double) :: total
+    type(exact_sum_t) :: whole, part
+    integer :: p, k, first, last, count
+    count = max(parts, 1)
+    do p = 1, count
+      first = (p - 1)*n/count + 1
+      last = p*n/count
+      part = exact_sum_t()
+      do k = first, last
+        call exact_add(part, values(k))
+      end do
+      call exact_merge(whole, part)
+    end do
+    total = exact_value(whole)
+  end function exact_total
 
   !> Morton (Z-curve) order of the positions x(1:ndim, :): order(k) is the
   !> (1-based) index of the particle to store k-th (sph_ordering).

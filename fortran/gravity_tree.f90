@@ -104,6 +104,11 @@ module sph_gravity_tree
     ! node, direct-summation leaves of each leaf (negative: softened pairs).
     integer, allocatable :: far_start(:), far_list(:), near_start(:), near_list(:)
     integer, allocatable :: fill(:)
+    !> Nodes holding a particle whose field is wanted (all without `wanted`):
+    !> the walk skips pairs of two others, the fields are summed for these.
+    logical, allocatable :: relevant(:)
+    !> Per slot: whether its particle's field is wanted.
+    logical, allocatable :: pwanted(:)
     ! The walk's tasks and where each one's pairs went.
     integer, allocatable :: tasks(:, :), task_thread(:), task_far(:, :), task_near(:, :)
     type(pair_buffer_t), allocatable :: buffers(:)
@@ -130,9 +135,13 @@ contains
   !> per unit mass of the particles x (3, n) with masses `mass`, softening
   !> lengths `softening` (h of the kernel) and zeta/Omega terms
   !> `zeta_over_omega` (zero for a fixed softening).  Overwrites acc and
-  !> potential.
+  !> potential.  With `wanted`, only the particles where it holds get their
+  !> field (the others zero), the same bits as without it: the walk leaves
+  !> out exactly the pairs of nodes that hold no wanted particle, which no
+  !> wanted field sums, and keeps the others in their order (an MPI rank
+  !> evaluating its own particles of the whole set, sphcore).
   subroutine compute_gravity(tree, settings, n, x, mass, softening, zeta_over_omega, acc, &
-                             potential, stats, status, message)
+                             potential, stats, status, message, wanted)
     type(gravity_tree_t), intent(inout) :: tree
     type(gravity_settings_t), intent(in) :: settings
     integer, intent(in) :: n
@@ -141,6 +150,7 @@ contains
     type(gravity_stats_t), intent(out) :: stats
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    logical, intent(in), optional :: wanted(:)
 
     status = SPH_OK
     message = ''
@@ -157,6 +167,12 @@ contains
       call set_error(status, message, SPH_ERR_INPUT, 'gravity: need at least one particle')
       return
     end if
+    if (present(wanted)) then
+      if (size(wanted) < n) then
+        call set_error(status, message, SPH_ERR_INPUT, 'gravity: `wanted` is shorter than n')
+        return
+      end if
+    end if
     call allocate_particles(tree, n, status, message)
     if (status /= SPH_OK) return
     call sort_particles(tree, n, x, status, message)
@@ -165,6 +181,7 @@ contains
     call build_nodes(tree, status, message)
     if (status /= SPH_OK) return
     call node_moments(tree)
+    call mark_relevant(tree, wanted)
     call walk(tree, settings%opening_angle, status, message)
     if (status /= SPH_OK) return
     call multipole_fields(tree)
@@ -190,11 +207,11 @@ contains
     if (allocated(tree%order)) then
       if (size(tree%order) == n) return
       deallocate (tree%order, tree%keys, tree%sort_buffer, tree%px, tree%py, tree%pz, &
-                  tree%pmass, tree%psoft, tree%preach, tree%pzeta)
+                  tree%pmass, tree%psoft, tree%preach, tree%pzeta, tree%pwanted)
     end if
     allocate (tree%order(n), tree%keys(n), tree%sort_buffer(n), tree%px(n), tree%py(n), &
               tree%pz(n), tree%pmass(n), tree%psoft(n), tree%preach(n), tree%pzeta(n), &
-              stat=stat)
+              tree%pwanted(n), stat=stat)
     if (stat /= 0) then
       call set_error(status, message, SPH_ERR_MEMORY, 'gravity: cannot allocate the tree')
       return
@@ -526,6 +543,42 @@ contains
     end do
   end subroutine node_moments
 
+  !> tree%relevant: the nodes holding a wanted particle (children before
+  !> parents); every node without `wanted`.
+  subroutine mark_relevant(tree, wanted)
+    type(gravity_tree_t), intent(inout) :: tree
+    logical, intent(in), optional :: wanted(:)
+    integer :: level, node, k
+    if (allocated(tree%relevant)) then
+      if (size(tree%relevant) < tree%node_count) deallocate (tree%relevant)
+    end if
+    if (.not. allocated(tree%relevant)) allocate (tree%relevant(size(tree%first)))
+    if (.not. present(wanted)) then
+      tree%pwanted(1:tree%n) = .true.
+      tree%relevant(1:tree%node_count) = .true.
+      return
+    end if
+    !$omp parallel do schedule(static)
+    do k = 1, tree%n
+      tree%pwanted(k) = wanted(tree%order(k))
+    end do
+    !$omp end parallel do
+    do level = tree%level_count - 1, 0, -1
+      !$omp parallel do schedule(static)
+      do node = tree%level_start(level), tree%level_start(level + 1) - 1
+        if (tree%child_count(node) == 0) then
+          tree%relevant(node) = any(tree%pwanted(tree%first(node): &
+                                                 tree%first(node) + tree%count(node) - 1))
+        else
+          tree%relevant(node) = any(tree%relevant(tree%child_first(node): &
+                                                  tree%child_first(node) + &
+                                                  tree%child_count(node) - 1))
+        end if
+      end do
+      !$omp end parallel do
+    end do
+  end subroutine mark_relevant
+
   ! ------------------------------------------------------------------ walk
 
   !> The symmetric dual tree walk from (root, root): a fixed set of tasks
@@ -586,7 +639,8 @@ contains
       tree%task_thread(task) = thread
       tree%task_far(1, task) = buffers(thread)%far_count + 1
       tree%task_near(1, task) = buffers(thread)%near_count + 1
-      call walk_task(tree, theta, tree%tasks(1, task), tree%tasks(2, task), buffers(thread))
+      if (tree%relevant(tree%tasks(1, task)) .or. tree%relevant(tree%tasks(2, task))) &
+        call walk_task(tree, theta, tree%tasks(1, task), tree%tasks(2, task), buffers(thread))
       tree%task_far(2, task) = buffers(thread)%far_count
       tree%task_near(2, task) = buffers(thread)%near_count
     end do
@@ -739,6 +793,9 @@ contains
       a = stack(1, top)
       b = stack(2, top)
       top = top - 1
+      ! No wanted field sums a pair of two nodes without wanted particles,
+      ! nor any pair below it (their descendants hold none either).
+      if (.not. (tree%relevant(a) .or. tree%relevant(b))) cycle
       if (a == b) then
         if (tree%child_count(a) == 0) then
           call add_near(buffer, a, a, .true.)
@@ -875,6 +932,10 @@ contains
     !$omp do schedule(dynamic, 32)
     do node = 1, tree%node_count
       c = 0.0_dp
+      if (.not. tree%relevant(node)) then
+        tree%field(:, node) = c
+        cycle
+      end if
       centre = tree%moments(M_CENTRE:M_CENTRE + 2, node)
       do first = tree%far_start(node), tree%far_start(node + 1) - 1, block
         last = min(first + block - 1, tree%far_start(node + 1) - 1)
@@ -969,6 +1030,7 @@ contains
     do level = 1, tree%level_count - 1
       !$omp parallel do schedule(static) private(p, s)
       do node = tree%level_start(level), tree%level_start(level + 1) - 1
+        if (.not. tree%relevant(node)) cycle
         p = tree%parent(node)
         s = tree%moments(M_CENTRE:M_CENTRE + 2, node) - tree%moments(M_CENTRE:M_CENTRE + 2, p)
         tree%field(:, node) = tree%field(:, node) + shifted_field(tree%field(:, p), s)
@@ -1024,15 +1086,20 @@ contains
     ! The correction terms, for every pair when any particle has them (so that
     ! each pair's force stays antisymmetric).
     zeta_terms = any(tree%pzeta(1:tree%n) /= 0.0_dp)
+    if (.not. all(tree%pwanted(1:tree%n))) then
+      acc(:, 1:tree%n) = 0.0_dp
+      potential(1:tree%n) = 0.0_dp
+    end if
     !$omp parallel default(shared) &
     !$omp private(i, k, j, s, c, c2s, c3s, c3ss, g, phi, far_sources, near_sources)
     !$omp do schedule(dynamic, 16)
     do node = 1, tree%node_count
-      if (tree%child_count(node) /= 0) cycle
+      if (tree%child_count(node) /= 0 .or. .not. tree%relevant(node)) cycle
       call gather_sources(node, far_sources, near_sources)
       c = tree%field(:, node)
       do i = 1, tree%count(node)
         k = tree%first(node) + i - 1
+        if (.not. tree%pwanted(k)) cycle
         ! The far field: acc = G [C1 + C2.s + C3:ss/2], Phi = -G [C0 + ...].
         s = [tree%px(k), tree%py(k), tree%pz(k)] - tree%moments(M_CENTRE:M_CENTRE + 2, node)
         c2s = symmetric_times(c(5:10), s)

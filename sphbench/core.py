@@ -981,10 +981,13 @@ class GravityField:
 
 
 def gravity_field(x, mass, softening, zeta_over_omega=None, kernel: str = "M4",
-                  opening_angle: float = 0.5, gravitational_constant: float = 1.0) -> GravityField:
+                  opening_angle: float = 0.5, gravitational_constant: float = 1.0,
+                  wanted=None) -> GravityField:
     """Self-gravity of 3D particles by the core's tree alone (tests, benchmarks):
     acceleration and potential per unit mass, with kernel softening lengths
-    ``softening`` and the zeta/Omega terms of Price & Monaghan (2007)."""
+    ``softening`` and the zeta/Omega terms of Price & Monaghan (2007).  With
+    ``wanted`` (booleans), only those particles get their field (the others
+    zero), as an MPI rank of sphcore evaluates its own."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     if x.ndim != 2 or x.shape[1] != 3:
         raise SphInputError(1, f"gravity_field needs positions of shape (n, 3), got {x.shape}")
@@ -993,12 +996,28 @@ def gravity_field(x, mass, softening, zeta_over_omega=None, kernel: str = "M4",
     softening = _scalar_array(softening, n, "softening")
     zeta = np.zeros(n) if zeta_over_omega is None else _scalar_array(
         zeta_over_omega, n, "zeta_over_omega")
+    flags = np.ones(n, dtype=np.int32)
+    if wanted is not None:
+        wanted = np.asarray(wanted)
+        if wanted.shape != (n,) or wanted.dtype != bool:
+            raise SphInputError(1, f"wanted must be {n} booleans, got {wanted.dtype} of shape "
+                                   f"{wanted.shape}")
+        flags = wanted.astype(np.int32)
     acc, potential, counts, status, message = _api.gravity_field(
-        x.T, mass, softening, zeta, _choice("kernel", kernel, KERNELS),
+        x.T, mass, softening, zeta, flags, _choice("kernel", kernel, KERNELS),
         float(gravitational_constant), float(opening_angle))
     _raise_for_status(status, message)
     return GravityField(np.ascontiguousarray(acc.T), potential, int(counts[0]), int(counts[1]),
                         int(counts[2]), int(counts[3]))
+
+
+def exact_sum(values, parts: int = 1) -> float:
+    """The core's exact, order-independent sum of ``values`` (the totals
+    sphcore sums over MPI ranks), taken in ``parts`` parts then merged."""
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    if values.ndim != 1 or not np.all(np.isfinite(values)):
+        raise SphInputError(1, "exact_sum needs a 1-D array of finite values")
+    return float(_api.exact_total(values, int(parts)))
 
 
 def set_threads(threads: int) -> None:

@@ -124,6 +124,28 @@ def test_the_same_bits_for_any_thread_count_and_memory_order(references):
     np.testing.assert_array_equal(shuffled.potential[back], one.potential)
 
 
+@pytest.mark.parametrize("name", ["clumpy", "plummer"])
+def test_wanted_particles_get_the_same_bits_from_a_pruned_walk(references, name):
+    """An MPI rank of sphcore evaluates only its own particles of the whole
+    set: a contiguous slab (as a rank's domain is), a scattered tenth and a
+    single particle get the bits of the full evaluation, the others zero,
+    and the walk sums fewer interactions."""
+    x, mass, h, *_ = references[name]
+    full = gravity_field(x, mass, h, opening_angle=0.5)
+    slab = x[:, 0] < np.quantile(x[:, 0], 0.25)
+    scattered = np.random.default_rng(11).random(len(mass)) < 0.1
+    single = np.zeros(len(mass), dtype=bool)
+    single[17] = True
+    for wanted in (slab, scattered, single):
+        part = gravity_field(x, mass, h, opening_angle=0.5, wanted=wanted)
+        np.testing.assert_array_equal(part.acc[wanted], full.acc[wanted])
+        np.testing.assert_array_equal(part.potential[wanted], full.potential[wanted])
+        assert not part.acc[~wanted].any() and not part.potential[~wanted].any()
+        assert part.multipole_interactions < full.multipole_interactions
+    with pytest.raises(SphInputError, match="wanted must be"):
+        gravity_field(x, mass, h, wanted=slab[:-1])
+
+
 def test_homogeneous_sphere_against_the_analytic_field():
     """An fcc lattice cut to a sphere (no Poisson noise): the tree's field
     inside against a = -G M r / R^3 and Phi = -G M (3 R^2 - r^2) / (2 R^3).
