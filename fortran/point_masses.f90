@@ -21,10 +21,13 @@
 !> Sums over gas run in the order the caller gives (the cell order of the
 !> neighbour grid, by position), in fixed blocks summed in block order, so
 !> the results are the same bits for any thread count and any order of the
-!> particles in memory.  No state is kept in the module.
+!> particles in memory; the gas's potential energy is an exact sum
+!> (sph_exact_sum), the same bits however the gas is shared out.  No state
+!> is kept in the module.
 module sph_point_masses
   use sph_kinds, only: dp
   use sph_errors, only: SPH_OK, SPH_ERR_STATE, set_error
+  use sph_exact_sum, only: exact_sum_t, exact_add, exact_merge
   use sph_config, only: sph_options_t, POTENTIAL_NONE, POTENTIAL_POINT_MASS, &
                         POTENTIAL_PACZYNSKI_WIITA
   use sph_softening, only: softened_shapes
@@ -141,37 +144,44 @@ contains
   !> Add the gravity of the external potential and of the sinks to the gas
   !> accelerations (of particles that move) and potentials, and set the
   !> sinks' accelerations and potentials (external potential, gas and other
-  !> sinks).  `order(1:n)` is the order of the gas sums; `energy` returns
-  !> the potential energy of the point masses: sum_gas m (Phi_ext + Phi_sinks)
-  !> + sum_sinks M (Phi_ext + Phi_other sinks / 2).
-  subroutine point_mass_gravity(opt, n, x, mass, frozen, order, acc, potential, sinks, energy)
+  !> sinks).  `order(1:n)` is the order of the gas sums; only particles
+  !> a <= active take part (the others are copies of another process's).
+  !> The potential energy of the point masses is sum_gas m (Phi_ext +
+  !> Phi_sinks), added to `gas_energy`, plus `sink_energy` = sum_sinks M
+  !> (Phi_ext + Phi_other sinks / 2).
+  subroutine point_mass_gravity(opt, n, active, x, mass, frozen, order, acc, potential, sinks, &
+                                gas_energy, sink_energy)
     type(sph_options_t), intent(in) :: opt
-    integer, intent(in) :: n
+    integer, intent(in) :: n, active
     real(dp), intent(in) :: x(:, :), mass(:)
     integer, intent(in) :: frozen(:), order(:)
     real(dp), intent(inout) :: acc(:, :), potential(:)
     type(sink_state_t), intent(inout) :: sinks
-    real(dp), intent(out) :: energy
+    type(exact_sum_t), intent(inout) :: gas_energy
+    real(dp), intent(out) :: sink_energy
     !> Per block and sink: the gas's pull on the sink (1:3) and its potential there (4).
-    real(dp), allocatable :: block_sink(:, :, :), block_energy(:)
-    real(dp) :: g(3), phi, ge(3), phe, d(3), radial, pair_phi, sink_energy
+    real(dp), allocatable :: block_sink(:, :, :)
+    type(exact_sum_t) :: thread_energy
+    real(dp) :: g(3), phi, ge(3), phe, d(3), radial, pair_phi
     integer :: nd, blocks, block, k, a, i, j, ns, first, last
     nd = opt%ndim
     ns = sinks%n
     blocks = (n + block_size - 1)/block_size
-    allocate (block_sink(4, max(ns, 1), blocks), block_energy(blocks))
+    allocate (block_sink(4, max(ns, 1), blocks))
 
     ! Gas: external potential and sinks (each particle sums its own terms);
     ! per block, the gas's terms on each sink (summed over the block in order).
-    !$omp parallel do schedule(static) private(first, last, k, a, i, g, phi, ge, phe, d, &
-    !$omp radial, pair_phi)
+    !$omp parallel default(shared) private(first, last, k, a, i, g, phi, ge, phe, d, &
+    !$omp radial, pair_phi, thread_energy)
+    thread_energy = exact_sum_t()
+    !$omp do schedule(static)
     do block = 1, blocks
       first = (block - 1)*block_size + 1
       last = min(block*block_size, n)
       block_sink(:, :, block) = 0.0_dp
-      block_energy(block) = 0.0_dp
       do k = first, last
         a = order(k)
+        if (a > active) cycle
         g = 0.0_dp
         call external_field(opt, x(1:nd, a), ge(1:nd), phe)
         g(1:nd) = ge(1:nd)
@@ -187,15 +197,16 @@ contains
           block_sink(4, i, block) = block_sink(4, i, block) + mass(a)*pair_phi
         end do
         potential(a) = potential(a) + phi
-        block_energy(block) = block_energy(block) + mass(a)*phi
+        call exact_add(thread_energy, mass(a)*phi)
         if (frozen(a) == 0) acc(1:nd, a) = acc(1:nd, a) + g(1:nd)
       end do
     end do
-    !$omp end parallel do
-    energy = 0.0_dp
-    do block = 1, blocks
-      energy = energy + block_energy(block)
-    end do
+    !$omp end do
+    ! Exact sums merge in any order.
+    !$omp critical (point_mass_energy)
+    call exact_merge(gas_energy, thread_energy)
+    !$omp end critical (point_mass_energy)
+    !$omp end parallel
 
     ! Sinks: the gas's pull, other sinks and the external potential.
     sink_energy = 0.0_dp
@@ -222,7 +233,6 @@ contains
       sinks%acc(1:nd, i) = g(1:nd)
       sinks%potential(i) = phi
     end do
-    energy = energy + sink_energy
   end subroutine point_mass_gravity
 
   !> The pair terms of a sink interaction per unit G and source mass at

@@ -1198,9 +1198,6 @@ contains
     what = ''
     if (relativistic) what = what//', physics = '//trim(par%physics)
     if (ns > 0) what = what//', sinks (PartType5)'
-    if (par%self_gravity /= 'none') what = what//', self_gravity = '//trim(par%self_gravity)
-    if (par%external_potential /= 'none') &
-      what = what//', external_potential = '//trim(par%external_potential)
     if (par%accretion_radius > 0.0_dp) what = what//', accretion_radius > 0'
     if (len(what) > 0) call die(EXIT_USAGE, trim(param_file)//': '//what(3:)// &
                                 ': not supported with more than one MPI rank yet')

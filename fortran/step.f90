@@ -10,7 +10,7 @@ module sph_step
                         AV_SWITCH_CULLEN_DEHNEN, AV_SWITCH_ENTROPY, AV_SWITCH_ENTROPY_NOISE, &
                         AV_SWITCH_ROSSWOG2020, COND_SWITCH_PRICE, BOUNDARY_MIRROR, &
                         VOLUME_PRESSURE, GRADIENT_MATRIX, RECONSTRUCTION_NONE, &
-                        SELF_GRAVITY_NONE, SOFTENING_KERNEL
+                        SELF_GRAVITY_NONE, SOFTENING_KERNEL, POTENTIAL_NONE
   use sph_kernels, only: kernel_support
   use sph_neighbours, only: cell_grid_t, grid_frame_t, neighbour_list_t, build_grid, &
                             check_search_radius, find_neighbours, reserve_list, wrap_periodic
@@ -21,6 +21,7 @@ module sph_step
                               compute_gravity
   use sph_point_masses, only: sink_state_t, has_point_masses, point_mass_gravity, &
                               point_mass_time_step, accrete
+  use sph_exact_sum, only: exact_sum_t, exact_add, exact_merge, exact_value
   use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
   implicit none
   private
@@ -75,7 +76,22 @@ module sph_step
   !> What a distributed driver (sphcore with MPI, fortran/mpi_domain.f90)
   !> does at the two points of a derivative evaluation where the processes
   !> must agree.  The core itself knows nothing of processes.
+  !> The sources of self-gravity of the whole particle set, gathered on
+  !> every process (sphcore with MPI; the exchanger's gather_sources): each
+  !> process builds the tree of the whole set, which is the one-process tree,
+  !> and evaluates the field of its own particles only (`wanted`).
+  type, public :: gravity_sources_t
+    integer :: n = 0
+    real(dp), allocatable :: x(:, :), mass(:), softening(:), zeta(:)
+    real(dp), allocatable :: acc(:, :), potential(:)
+    logical, allocatable :: wanted(:)
+    !> slot(a): the place of this process's particle a in the whole set.
+    integer, allocatable :: slot(:)
+  end type gravity_sources_t
+
   type, abstract, public :: halo_exchanger_t
+    !> Filled by gather_sources.
+    type(gravity_sources_t) :: sources
   contains
     !> The frame of the whole particle set (its bounds, count and smallest
     !> and largest h) for a grid over this process's particles and halo.
@@ -88,6 +104,11 @@ module sph_step
     procedure(agree_hook), deferred :: agree
     !> Whether `flag` holds on any process (every process gets the answer).
     procedure(any_hook), deferred :: any_process
+    !> The self-gravity sources of every process's first `count` particles
+    !> into `sources`, in an order that does not depend on the processes.
+    procedure(gather_hook), deferred :: gather_sources
+    !> An exact sum over all processes (each passes its part, all get the whole).
+    procedure(sum_hook), deferred :: sum_over_processes
   end type halo_exchanger_t
 
   abstract interface
@@ -122,6 +143,19 @@ module sph_step
       class(halo_exchanger_t), intent(inout) :: self
       logical, intent(in) :: flag
     end function any_hook
+    subroutine gather_hook(self, count, x, mass, softening, zeta, status, message)
+      import :: halo_exchanger_t, dp
+      class(halo_exchanger_t), intent(inout) :: self
+      integer, intent(in) :: count
+      real(dp), intent(in) :: x(:, :), mass(:), softening(:), zeta(:)
+      integer, intent(out) :: status
+      character(len=*), intent(out) :: message
+    end subroutine gather_hook
+    subroutine sum_hook(self, total)
+      import :: halo_exchanger_t, exact_sum_t
+      class(halo_exchanger_t), intent(inout) :: self
+      type(exact_sum_t), intent(inout) :: total
+    end subroutine sum_hook
   end interface
 
   !> Cell side of the neighbour grids as a fraction of the search radius of
@@ -277,16 +311,19 @@ contains
     if (status /= SPH_OK) return
     call build_grid(work%grid, opt, s%n, s%x, cell_fraction*support*frame%h_min, &
                     status, message, s%h, support, frame=frame)
-    if (status /= SPH_OK) return
     h_max = frame%h_max
-    call check_search_radius(work%grid, support*h_max, status, message)
-    if (status /= SPH_OK) return
-    if (opt%volume == VOLUME_PRESSURE) then
-      call force_pass(work%volume_weight)
-    else
-      call force_pass(s%mass)
+    if (status == SPH_OK) call check_search_radius(work%grid, support*h_max, status, message)
+    if (status == SPH_OK) then
+      if (opt%volume == VOLUME_PRESSURE) then
+        call force_pass(work%volume_weight)
+      else
+        call force_pass(s%mass)
+      end if
     end if
-    call add_gravity(opt, s, sinks, work%grid%members, info, status, message)
+    ! Gravity's sums span the processes: all of them must get there.
+    if (present(exchanger) .and. gravity_spans_processes(opt)) call exchanger%agree(status, message)
+    if (status /= SPH_OK) return
+    call add_gravity(opt, s, sinks, work%grid%members, info, status, message, exchanger)
     if (status /= SPH_OK) return
     if (any(opt%gravity /= 0.0_dp)) then
       !$omp parallel do schedule(static)
@@ -367,10 +404,12 @@ contains
 
   !> Self-gravity by the tree and the gravity of point masses (external
   !> potential, sinks): accelerations of the particles that move, the
-  !> potential of every particle and sink, and the potential energy.  Sums
-  !> over particles run in `order` (the cell order of the neighbour grid, by
-  !> position), so they do not depend on the order in memory.
-  subroutine add_gravity(opt, s, sinks, order, info, status, message)
+  !> potential of every particle and sink, and the potential energy.  The
+  !> energy is an exact sum (sph_exact_sum), so it does not depend on the
+  !> order in memory, the threads or, with `exchanger`, the processes; with
+  !> it the tree is that of the whole set (halo_exchanger_t%gather_sources)
+  !> and this process's particles take their field from it.
+  subroutine add_gravity(opt, s, sinks, order, info, status, message, exchanger)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
     type(sink_state_t), intent(inout) :: sinks
@@ -378,42 +417,93 @@ contains
     type(step_info_t), intent(inout) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
-    type(gravity_settings_t) :: settings
-    type(gravity_stats_t) :: stats
-    real(dp) :: point_energy
-    integer :: a
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
+    type(exact_sum_t) :: energy
+    real(dp) :: sink_energy
+    integer :: a, active
 
     status = SPH_OK
     message = ''
+    active = s%n - s%halo
     info%potential_energy = 0.0_dp
     s%potential(1:s%n) = 0.0_dp
-    if (opt%self_gravity /= SELF_GRAVITY_NONE .and. s%n > 0) then
-      settings = gravity_settings_t(kernel=opt%kernel, constant=opt%gravitational_constant, &
-                                    opening_angle=opt%opening_angle)
+    sink_energy = 0.0_dp
+    if (opt%self_gravity /= SELF_GRAVITY_NONE) then
       if (opt%softening == SOFTENING_KERNEL) then
-        call compute_gravity(work%tree, settings, s%n, s%x, s%mass, s%h, work%zeta, &
-                             work%gravity_acc, s%potential, stats, status, message)
+        call self_gravity(s%h)
       else
         work%softening_lengths(1:s%n) = opt%softening_length
         work%zeta(1:s%n) = 0.0_dp
-        call compute_gravity(work%tree, settings, s%n, s%x, s%mass, work%softening_lengths, &
-                             work%zeta, work%gravity_acc, s%potential, stats, status, message)
+        call self_gravity(work%softening_lengths)
       end if
       if (status /= SPH_OK) return
-      !$omp parallel do schedule(static)
-      do a = 1, s%n
+    end if
+    if (has_point_masses(opt, sinks)) &
+      call point_mass_gravity(opt, s%n, active, s%x, s%mass, s%frozen, order, s%acc, &
+                              s%potential, sinks, energy, sink_energy)
+    if (present(exchanger) .and. gravity_spans_processes(opt)) &
+      call exchanger%sum_over_processes(energy)
+    info%potential_energy = exact_value(energy) + sink_energy
+
+  contains
+
+    !> The tree's field added to the accelerations, and half of sum_a m_a
+    !> Phi_a (each pair once, self terms included) to the energy.
+    subroutine self_gravity(softening)
+      real(dp), intent(in) :: softening(:)
+      type(gravity_settings_t) :: settings
+      type(gravity_stats_t) :: stats
+      type(exact_sum_t) :: thread_energy
+      settings = gravity_settings_t(kernel=opt%kernel, constant=opt%gravitational_constant, &
+                                    opening_angle=opt%opening_angle)
+      if (present(exchanger)) then
+        call exchanger%gather_sources(active, s%x, s%mass, softening, work%zeta, status, &
+                                      message)
+        call exchanger%agree(status, message)
+        if (status /= SPH_OK) return
+        associate (whole => exchanger%sources)
+          ! The same data on every process: the same outcome everywhere.
+          if (whole%n > 0) call compute_gravity(work%tree, settings, whole%n, whole%x, &
+                                                whole%mass, whole%softening, whole%zeta, &
+                                                whole%acc, whole%potential, stats, status, &
+                                                message, wanted=whole%wanted)
+          call exchanger%agree(status, message)
+          if (status /= SPH_OK) return
+          !$omp parallel do schedule(static)
+          do a = 1, active
+            work%gravity_acc(1:3, a) = whole%acc(1:3, whole%slot(a))
+            s%potential(a) = whole%potential(whole%slot(a))
+          end do
+          !$omp end parallel do
+        end associate
+      else
+        if (s%n == 0) return
+        call compute_gravity(work%tree, settings, s%n, s%x, s%mass, softening, work%zeta, &
+                             work%gravity_acc, s%potential, stats, status, message)
+        if (status /= SPH_OK) return
+      end if
+      !$omp parallel default(shared) private(thread_energy)
+      thread_energy = exact_sum_t()
+      !$omp do schedule(static)
+      do a = 1, active
         if (s%frozen(a) == 0) s%acc(1:3, a) = s%acc(1:3, a) + work%gravity_acc(1:3, a)
+        call exact_add(thread_energy, 0.5_dp*s%mass(a)*s%potential(a))
       end do
-      !$omp end parallel do
-      ! Each pair once: half of sum_a m_a Phi_a (self terms included).
-      info%potential_energy = 0.5_dp*ordered_sum(s%n, order, s%mass, s%potential)
-    end if
-    if (has_point_masses(opt, sinks)) then
-      call point_mass_gravity(opt, s%n, s%x, s%mass, s%frozen, order, s%acc, &
-                              s%potential, sinks, point_energy)
-      info%potential_energy = info%potential_energy + point_energy
-    end if
+      !$omp end do
+      !$omp critical (self_gravity_energy)
+      call exact_merge(energy, thread_energy)
+      !$omp end critical (self_gravity_energy)
+      !$omp end parallel
+    end subroutine self_gravity
   end subroutine add_gravity
+
+  !> Whether a derivative evaluation sums gravity over all processes (the
+  !> tree of the whole set, the potential energy): the same on every one.
+  pure logical function gravity_spans_processes(opt)
+    type(sph_options_t), intent(in) :: opt
+    gravity_spans_processes = opt%self_gravity /= SELF_GRAVITY_NONE .or. &
+                              opt%external_potential /= POTENTIAL_NONE
+  end function gravity_spans_processes
 
   !> Accretion onto the sinks (sph_point_masses) of the state the last
   !> evaluation saw, the particles visited in its grid's cell order (by
@@ -443,30 +533,6 @@ contains
     end if
     call accrete(opt, n, x, v, acc, mass, frozen, work%grid%members, sinks, accreted, count)
   end subroutine accrete_gas
-
-  !> sum_k mass(order(k)) * values(order(k)) in fixed blocks, the blocks summed
-  !> in order: the same bits for any thread count.
-  real(dp) function ordered_sum(n, order, mass, values) result(total)
-    integer, intent(in) :: n, order(:)
-    real(dp), intent(in) :: mass(:), values(:)
-    integer, parameter :: block_size = 4096
-    real(dp), allocatable :: partial(:)
-    integer :: blocks, block, k
-    blocks = (n + block_size - 1)/block_size
-    allocate (partial(blocks))
-    !$omp parallel do schedule(static) private(k)
-    do block = 1, blocks
-      partial(block) = 0.0_dp
-      do k = (block - 1)*block_size + 1, min(block*block_size, n)
-        partial(block) = partial(block) + mass(order(k))*values(order(k))
-      end do
-    end do
-    !$omp end parallel do
-    total = 0.0_dp
-    do block = 1, blocks
-      total = total + partial(block)
-    end do
-  end function ordered_sum
 
   !> The time-step limits of gravity: the free-fall criterion
   !> dt <= free_fall_factor / sqrt(G rho) of every particle that moves (with

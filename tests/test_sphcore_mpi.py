@@ -5,9 +5,10 @@ of the others' particles before each step (fortran/mpi_domain.f90).  The
 central check: for the catalogue's cases in 1D, 2D and 3D, every particle's
 data in the final snapshot, the step count and the logged conserved totals
 are identical for 1 to 4 ranks (oversubscribed on this machine's 2 cores)
-and any number of threads.  What the distributed core does not do yet
-(self-gravity, sinks, pressure volumes, relativistic physics) is refused
-with a message naming it.
+and any number of threads.  Self-gravity takes the tree of the whole set on
+every rank (each rank evaluates its own particles) and sums the potential
+energy exactly.  What the distributed core does not do yet (sinks, the
+accretion radius, relativistic physics) is refused with a message naming it.
 """
 
 from __future__ import annotations
@@ -36,9 +37,11 @@ pytestmark = [
 ]
 
 #: Cases of the default run: every dimension, open, periodic and mirror
-#: boundaries, frozen particles, uniform gravity, a point explosion.
+#: boundaries, frozen particles, uniform gravity, a point explosion,
+#: self-gravity (with kernel softening), and self-gravity in an external
+#: potential.
 QUICK = {("sod", 1), ("sod", 3), ("wall_shock", 3), ("sedov", 2), ("kh_triggered", 2),
-         ("rayleigh_taylor", 2)}
+         ("rayleigh_taylor", 2), ("evrard", 3), ("polytrope", 3), ("tidal_disruption", 3)}
 #: (ranks, threads per rank) against one process on one thread: the default
 #: run's, and the nightly tier's (up to 8 ranks, and 2 threads per rank).
 QUICK_LAYOUTS = ((2, 1), (3, 1), (4, 1))
@@ -225,11 +228,15 @@ def test_failing_particle_on_one_rank_ends_every_rank(tmp_path):
         assert not (tmp_path / "final.hdf5").exists()
 
 
-def test_unsupported_physics_is_refused_by_name(tmp_path):
-    param_file = case_params(tmp_path, "evrard", 3)
+@pytest.mark.parametrize("name, dim, refused", [
+    ("sr_square", 2, "physics = special-relativistic"),
+    ("kepler_binary", 3, "sinks (PartType5)"),
+])
+def test_unsupported_physics_is_refused_by_name(tmp_path, name, dim, refused):
+    param_file = case_params(tmp_path, name, dim)
     result = run_ranks(param_file, 2)
     assert result.returncode == 2
-    assert "self_gravity = tree: not supported with more than one MPI rank" in result.stderr
+    assert f"{refused}: not supported with more than one MPI rank" in result.stderr
     assert result.stderr.count("sphcore: error:") == 1
 
 
@@ -269,7 +276,8 @@ def test_suite_units_with_ranks_leave_out_what_is_not_distributed():
     units = work_units("nightly", codes=["sphcore"], ranks=3)
     names = {(unit.case, unit.dim) for unit in units}
     assert all(unit.ranks == 3 for unit in units)
-    assert ("sod", 3) in names and ("evrard", 3) not in names and ("sr_square", 2) not in names
+    assert ("sod", 3) in names and ("polytrope", 3) in names and ("sr_square", 2) not in names
+    assert ("kepler_binary", 3) not in names
     assert all(not_distributed(load_case(case), dim) is None for case, dim in names)
 
 

@@ -85,10 +85,6 @@ def not_distributed(case: Case, dim: int) -> str | None:
         return "sinks (PartType5)"
     if options.physics != "newtonian":
         return f"physics = {options.physics}"
-    if options.self_gravity != "none":
-        return f"self_gravity = {options.self_gravity}"
-    if options.external_potential != "none":
-        return f"external_potential = {options.external_potential}"
     return None
 
 
