@@ -37,19 +37,23 @@ contains
   pure subroutine exact_add(total, x)
     type(exact_sum_t), intent(inout) :: total
     real(dp), intent(in) :: x
-    integer(i8) :: mantissa, low, high, part
-    integer :: bit, digit, offset, sign_of_x
+    integer(i8) :: bits, mantissa, low, high, part, sign_of_x
+    integer :: biased, bit, digit, offset
     if (x == 0.0_dp) return
-    ! x = mantissa 2^(exponent - 53), |mantissa| < 2^53 an integer.
-    mantissa = int(abs(fraction(x))*2.0_dp**53, i8)
-    bit = exponent(x) - 53 + 1074
-    if (bit < 0) then
-      ! A subnormal: its low bits are zero below 2^-1074.
-      mantissa = shifta(mantissa, -bit)
+    ! IEEE 754 binary64: x = mantissa 2^(bit - 1074) with bit = biased
+    ! exponent - 1 (the implicit leading 1 made explicit), or bit = 0 for a
+    ! subnormal, read from the bits without floating-point operations.
+    bits = transfer(x, bits)
+    biased = int(iand(shifta(bits, 52), int(z'7FF', i8)))
+    mantissa = iand(bits, int(z'FFFFFFFFFFFFF', i8))
+    if (biased > 0) then
+      mantissa = ior(mantissa, shiftl(1_i8, 52))
+      bit = biased - 1
+    else
       bit = 0
     end if
-    sign_of_x = 1
-    if (x < 0.0_dp) sign_of_x = -1
+    sign_of_x = 1_i8
+    if (bits < 0_i8) sign_of_x = -1_i8
     digit = bit/32
     offset = mod(bit, 32)
     low = iand(mantissa, DIGIT_MASK)
@@ -60,8 +64,7 @@ contains
     total%digits(digit + 1) = total%digits(digit + 1) + sign_of_x*shifta(part, 32)
     part = shiftl(high, offset)
     total%digits(digit + 1) = total%digits(digit + 1) + sign_of_x*iand(part, DIGIT_MASK)
-    if (digit + 2 < EXACT_DIGITS) &
-      total%digits(digit + 2) = total%digits(digit + 2) + sign_of_x*shifta(part, 32)
+    total%digits(digit + 2) = total%digits(digit + 2) + sign_of_x*shifta(part, 32)
     total%pending = total%pending + 1
     if (total%pending >= TERMS_BEFORE_CARRY) call exact_normalise(total)
   end subroutine exact_add
