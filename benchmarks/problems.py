@@ -1,6 +1,7 @@
-"""The benchmark problems: a 3D periodic uniform box and the catalogue's 3D
-Sod tube, sized by gas-particle number, with M4 (~57 neighbours) or M6
-(~113 neighbours).  Shared by the pytest-benchmark suite and the memory probe.
+"""The benchmark problems: a 3D periodic uniform box, the catalogue's 3D
+Sod tube and a cold self-gravitating sphere, sized by gas-particle number,
+with M4 (~57 neighbours) or M6 (~113 neighbours).  Shared by the
+pytest-benchmark suite and the memory probe.
 """
 
 import numpy as np
@@ -47,8 +48,31 @@ def sod_tube(n_target: int, kernel: str) -> tuple[Particles, Options]:
     return shock_tube.setup(params, options, resolution)
 
 
+def gravity_sphere(n_target: int, kernel: str) -> tuple[Particles, Options]:
+    """A cold uniform sphere of unit mass and radius (u = 0.05, as Evrard's
+    collapse starts) on the box's jittered lattice, with self-gravity by the
+    tree (theta 0.5, kernel softening) and open boundaries."""
+    side = max(6, round((n_target * 6.0 / np.pi) ** (1.0 / 3.0)))
+    spacing = 2.0 / side
+    axis = (np.arange(side) + 0.5) * spacing - 1.0
+    x = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
+    rng = np.random.default_rng(12345)
+    x = x + rng.uniform(-0.05, 0.05, x.shape) * spacing
+    x = x[np.linalg.norm(x, axis=1) < 1.0]
+    n = len(x)
+    settings = KERNELS[kernel]
+    density = 3.0 / (4.0 * np.pi)
+    particles = Particles.create(x=x, v=np.zeros_like(x), mass=1.0 / n, u=0.05, rho=density,
+                                 eta=settings["eta"])
+    options = Options(ndim=3, kernel=settings["kernel"], eta=settings["eta"],
+                      boundary=("open",) * 3, lower=(-2.0,) * 3, upper=(2.0,) * 3,
+                      self_gravity="tree", opening_angle=0.5, av_switch="cullen-dehnen")
+    return particles, options
+
+
 def initial_conditions(problem: str, n_target: int, kernel: str) -> tuple[Particles, Options]:
-    return {"box": uniform_box, "sod": sod_tube}[problem](n_target, kernel)
+    return {"box": uniform_box, "sod": sod_tube,
+            "sphere": gravity_sphere}[problem](n_target, kernel)
 
 
 def shuffled(particles: Particles) -> Particles:

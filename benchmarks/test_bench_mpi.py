@@ -2,8 +2,9 @@
 
     .venv/bin/python -m pytest benchmarks --benchmark-only -k mpi [--bench-sizes 1e5,1e6]
 
-For the 3D periodic box and the 3D Sod tube (benchmarks/problems.py, M4,
-~57 neighbours) each round runs sphcore three times back to back, in turn
+For the 3D periodic box, the 3D Sod tube and the cold self-gravitating
+sphere (benchmarks/problems.py, M4, ~57 neighbours; the sphere with the
+tree at theta 0.5) each round runs sphcore three times back to back, in turn
 order rotated per round: 1 rank x 1 thread, 1 rank x 2 threads and 2 ranks
 x 1 thread, over the same STEPS steps.  sphcore's own wall time of the
 evolution (not the start-up) gives the ratios, the median over the rounds;
@@ -38,7 +39,7 @@ def _sizes(config):
 def pytest_generate_tests(metafunc):
     if "mpi_case" in metafunc.fixturenames:
         metafunc.parametrize("problem,size", [
-            pytest.param(p, s, id=f"{p}-{s:.0e}") for p in ("box", "sod")
+            pytest.param(p, s, id=f"{p}-{s:.0e}") for p in ("box", "sod", "sphere")
             for s in _sizes(metafunc.config)])
 
 

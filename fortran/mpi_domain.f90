@@ -700,7 +700,9 @@ contains
     call MPI_Allgatherv(sendbuf, count*width, MPI_DOUBLE_PRECISION, recvbuf, counts, displs, &
                         MPI_DOUBLE_PRECISION, self%comm)
     self%comm_seconds = self%comm_seconds + (MPI_Wtime() - started)
-    if (status /= SPH_OK) return
+    ! Each rank's columns reach every other rank.
+    self%bytes_sent = self%bytes_sent + int(count, i8)*width*(storage_size(1.0_dp)/8)* &
+                      (self%ranks - 1)
     ids(1:total) = nint(recvbuf(7, 1:total), i8)
     order(1:total) = [(k, k=1, total)]
     call merge_sort(total, ids, order)
