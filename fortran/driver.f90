@@ -184,7 +184,7 @@ contains
   !> dudt = deps/dt).  See sph_sr_step for the meaning of every array.
   subroutine driver_sr_derivatives(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, &
                                    pressure, sound_speed, alpha, alpha_u, divv, potential, frozen, &
-                                   momentum, energy, info, status, message)
+                                   momentum, energy, info, status, message, halo, exchanger)
     integer, intent(in) :: ndim, n
     real(dp), intent(inout), target, contiguous :: x(:, :), v(:, :), acc(:, :)
     real(dp), intent(inout), target, contiguous :: mass(:), u(:), dudt(:), h(:), rho(:), &
@@ -196,23 +196,27 @@ contains
     type(step_info_t), intent(out) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    !> As for driver_derivatives (sphcore with MPI).
+    integer, intent(in), optional :: halo
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
     type(particle_state_t) :: s
     type(team_t) :: team
 
     call bind_state(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
                     sound_speed, alpha, alpha_u, divv, potential, frozen, s, status, message)
     if (status /= SPH_OK) return
-    call require_something(n, 0, status, message)
+    if (.not. present(exchanger)) call require_something(n, 0, status, message)
     if (status /= SPH_OK) return
+    if (present(halo)) s%halo = halo
     call enter_team(active_options, n, team)
-    call sr_initialise(active_options, s, momentum, energy, info, status, message)
+    call sr_initialise(active_options, s, momentum, energy, info, status, message, exchanger)
     call leave_team(team)
   end subroutine driver_sr_derivatives
 
   !> One special-relativistic leapfrog step of length dt.
   subroutine driver_sr_step(dt, ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
                             sound_speed, alpha, alpha_u, divv, potential, frozen, momentum, energy, &
-                            info, status, message)
+                            info, status, message, halo, exchanger)
     real(dp), intent(in) :: dt
     integer, intent(in) :: ndim, n
     real(dp), intent(inout), target, contiguous :: x(:, :), v(:, :), acc(:, :)
@@ -225,16 +229,20 @@ contains
     type(step_info_t), intent(out) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    !> As for driver_step (sphcore with MPI).
+    integer, intent(in), optional :: halo
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
     type(particle_state_t) :: s
     type(team_t) :: team
 
     call bind_state(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
                     sound_speed, alpha, alpha_u, divv, potential, frozen, s, status, message)
     if (status /= SPH_OK) return
-    call require_something(n, 0, status, message)
+    if (.not. present(exchanger)) call require_something(n, 0, status, message)
     if (status /= SPH_OK) return
+    if (present(halo)) s%halo = halo
     call enter_team(active_options, n, team)
-    call sr_advance(active_options, s, momentum, energy, dt, info, status, message)
+    call sr_advance(active_options, s, momentum, energy, dt, info, status, message, exchanger)
     call leave_team(team)
   end subroutine driver_sr_step
 

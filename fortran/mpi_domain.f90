@@ -110,7 +110,7 @@ contains
     integer :: first, last, k
     first = int(int(snap%n, i8)*dom%rank/dom%ranks) + 1
     last = int(int(snap%n, i8)*(dom%rank + 1)/dom%ranks)
-    allocate (buffer(field_count(dom%ndim), last - first + 1))
+    allocate (buffer(field_count(snap), last - first + 1))
     call pack_particles(snap, [(k, k=first, last)], buffer)
     call resize_particles(snap, last - first + 1, 0)
     call unpack_particles(buffer, snap, 1)
@@ -279,7 +279,7 @@ contains
     real(dp), allocatable :: sendbuf(:, :), recvbuf(:, :)
     integer :: a, r, width, received, kept, leaving
 
-    width = field_count(dom%ndim)
+    width = field_count(snap)
     allocate (send_counts(0:dom%ranks - 1), recv_counts(0:dom%ranks - 1), &
               first(0:dom%ranks))
     send_counts = 0
@@ -338,6 +338,10 @@ contains
     snap%alpha_u(to) = snap%alpha_u(from)
     snap%potential(to) = snap%potential(from)
     snap%frozen(to) = snap%frozen(from)
+    if (snap%relativistic) then
+      snap%momentum(:, to) = snap%momentum(:, from)
+      snap%energy(to) = snap%energy(from)
+    end if
   end subroutine move_particle
 
   !> Append the halo of this rank for a step of length dt: copies of the
@@ -409,7 +413,7 @@ contains
       dom%send_first(r + 1) = dom%send_first(r) + dom%send_count(r)
     end do
 
-    width = field_count(nd)
+    width = field_count(snap)
     allocate (sendbuf(width, k))
     call pack_particles(snap, dom%send_index, sendbuf)
     call exchange_counts(dom, dom%send_count, dom%recv_count)
@@ -766,7 +770,7 @@ contains
     integer(i8), allocatable :: ids(:)
     integer :: width, owned, total, r, k
 
-    width = field_count(dom%ndim)
+    width = field_count(snap)
     owned = dom%owned
     allocate (counts(0:dom%ranks - 1), displs(0:dom%ranks - 1), order(owned))
     order = [(k, k=1, owned)]
@@ -796,9 +800,12 @@ contains
 
   ! ------------------------------------------------------------------ helpers
 
-  pure integer function field_count(ndim)
-    integer, intent(in) :: ndim
-    field_count = 3*ndim + SCALARS
+  !> Rows of a packed particle: x, v, acc, the scalars, and in a
+  !> relativistic run S and epsilon (what its step evolves).
+  pure integer function field_count(snap)
+    type(snapshot_t), intent(in) :: snap
+    field_count = 3*snap%ndim + SCALARS
+    if (snap%relativistic) field_count = field_count + snap%ndim + 1
   end function field_count
 
   !> Columns of all fields of the particles order(:).
@@ -814,10 +821,12 @@ contains
       buffer(nd + 1:2*nd, k) = snap%v(1:nd, a)
       buffer(2*nd + 1:3*nd, k) = snap%acc(1:nd, a)
       ! IDs travel as doubles: exact below 2^53.
-      buffer(3*nd + 1:, k) = [snap%mass(a), snap%rho(a), snap%u(a), snap%h(a), &
+      buffer(3*nd + 1:3*nd + SCALARS, k) = [snap%mass(a), snap%rho(a), snap%u(a), snap%h(a), &
                               snap%pressure(a), snap%alpha(a), snap%dudt(a), snap%divv(a), &
                               snap%omega(a), snap%sound_speed(a), real(snap%ids(a), dp), &
                               snap%alpha_u(a), snap%potential(a), real(snap%frozen(a), dp)]
+      if (snap%relativistic) buffer(3*nd + SCALARS + 1:, k) = [snap%momentum(1:nd, a), &
+                                                                snap%energy(a)]
     end do
   end subroutine pack_particles
 
@@ -849,6 +858,10 @@ contains
       snap%alpha_u(a) = buffer(o + 12, k)
       snap%potential(a) = buffer(o + 13, k)
       snap%frozen(a) = nint(buffer(o + 14, k))
+      if (snap%relativistic) then
+        snap%momentum(1:nd, a) = buffer(o + SCALARS + 1:o + SCALARS + nd, k)
+        snap%energy(a) = buffer(o + SCALARS + nd + 1, k)
+      end if
     end do
   end subroutine unpack_particles
 
@@ -880,6 +893,10 @@ contains
     call resize_vector(snap%potential)
     call resize_integer(snap%frozen)
     call resize_id(snap%ids)
+    if (snap%relativistic) then
+      call resize_matrix(snap%momentum)
+      call resize_vector(snap%energy)
+    end if
   contains
     subroutine resize_matrix(a)
       real(dp), allocatable, intent(inout) :: a(:, :)

@@ -1196,7 +1196,6 @@ contains
     character(len=:), allocatable :: what
     ! Each item with a leading ', ' (the first one's dropped below).
     what = ''
-    if (relativistic) what = what//', physics = '//trim(par%physics)
     if (ns > 0) what = what//', sinks (PartType5)'
     if (par%accretion_radius > 0.0_dp) what = what//', accretion_radius > 0'
     if (len(what) > 0) call die(EXIT_USAGE, trim(param_file)//': '//what(3:)// &
@@ -1219,7 +1218,13 @@ contains
       n = snap%n
       core_started = MPI_Wtime()
       waited = dom%comm_seconds
-      if (initial) then
+      if (initial .and. relativistic) then
+        call driver_sr_derivatives(nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, &
+                                   snap%dudt, snap%h, snap%rho, snap%omega, snap%pressure, &
+                                   snap%sound_speed, snap%alpha, snap%alpha_u, snap%divv, &
+                                   snap%potential, snap%frozen, snap%momentum, snap%energy, &
+                                   info, status, message, halo=dom%halo, exchanger=dom)
+      else if (initial) then
         call driver_derivatives(nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, &
                                 snap%dudt, snap%h, snap%rho, snap%omega, snap%pressure, &
                                 snap%sound_speed, snap%alpha, snap%alpha_u, snap%divv, &
@@ -1228,13 +1233,21 @@ contains
                                 snap%sink_radius, snap%sink_softening, snap%sink_potential, &
                                 info, status, message, halo=dom%halo, exchanger=dom)
       else
-        call driver_step(dt, nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, snap%dudt, &
-                         snap%h, snap%rho, snap%omega, snap%pressure, snap%sound_speed, &
-                         snap%alpha, snap%alpha_u, snap%divv, snap%potential, snap%frozen, &
-                         ns, snap%sink_x, snap%sink_v, snap%sink_acc, snap%sink_spin, &
-                         snap%sink_torque, snap%sink_mass, snap%sink_radius, &
-                         snap%sink_softening, snap%sink_potential, info, status, message, &
-                         halo=dom%halo, exchanger=dom)
+        if (relativistic) then
+          call driver_sr_step(dt, nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, &
+                              snap%dudt, snap%h, snap%rho, snap%omega, snap%pressure, &
+                              snap%sound_speed, snap%alpha, snap%alpha_u, snap%divv, &
+                              snap%potential, snap%frozen, snap%momentum, snap%energy, info, &
+                              status, message, halo=dom%halo, exchanger=dom)
+        else
+          call driver_step(dt, nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, &
+                           snap%dudt, snap%h, snap%rho, snap%omega, snap%pressure, &
+                           snap%sound_speed, snap%alpha, snap%alpha_u, snap%divv, &
+                           snap%potential, snap%frozen, ns, snap%sink_x, snap%sink_v, &
+                           snap%sink_acc, snap%sink_spin, snap%sink_torque, snap%sink_mass, &
+                           snap%sink_radius, snap%sink_softening, snap%sink_potential, info, &
+                           status, message, halo=dom%halo, exchanger=dom)
+        end if
         core_seconds = core_seconds + (MPI_Wtime() - core_started)
         ! The cost for balancing: the rank's own work, not its waits for the
         ! others (in the halo refresh), nor the time outside the core's step

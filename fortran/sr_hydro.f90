@@ -70,7 +70,7 @@ contains
   subroutine compute_sr_forces(opt, grid, n, x, v, nu, u, h, density, omega, pressure, &
                                sound_speed, lorentz, enthalpy, alpha, alpha_u, divv, frozen, &
                                dsdt, depsdt, signal_speed, laplacian_u, sign_ratio, &
-                               density_rate)
+                               density_rate, active)
     type(sph_options_t), intent(in) :: opt
     type(cell_grid_t), intent(in) :: grid
     integer, intent(in) :: n
@@ -78,11 +78,17 @@ contains
     real(dp), intent(in) :: pressure(:), sound_speed(:), lorentz(:), enthalpy(:)
     real(dp), intent(in) :: alpha(:), alpha_u(:), divv(:)
     integer, intent(in) :: frozen(:)
-    real(dp), intent(out) :: dsdt(:, :), depsdt(:), signal_speed(:), laplacian_u(:)
-    real(dp), intent(out) :: sign_ratio(:), density_rate(:)
+    real(dp), intent(inout) :: dsdt(:, :), depsdt(:), signal_speed(:), laplacian_u(:)
+    real(dp), intent(inout) :: sign_ratio(:), density_rate(:)
+    !> With it, rates are computed for particles 1..active only; the others
+    !> (a halo of copies owned by another process) are neighbours only.
+    integer, intent(in), optional :: active
     logical :: need_ratio
+    integer :: moved
 
     need_ratio = opt%av_switch == AV_SWITCH_CULLEN_DEHNEN
+    moved = n
+    if (present(active)) moved = active
 
     !$omp parallel default(shared)
     call force_worker()
@@ -98,6 +104,7 @@ contains
       !$omp do schedule(dynamic, 32)
       do visit = 1, n
         a = grid%visit(visit)
+        if (a > moved) cycle
         if (frozen(a) /= 0) then
           dsdt(:, a) = 0.0_dp
           depsdt(a) = 0.0_dp

@@ -37,6 +37,12 @@
 !> recomputed from S_i and x after every step (its drift is the integrator's
 !> energy error).
 !>
+!> With an exchanger (sphcore over MPI ranks) the state holds one process's
+!> particles and a halo of copies of the others' (particle_state_t%halo), as
+!> in sph_step: the halo kicks, drifts and recovers its primitives exactly as
+!> its owners do, the density pass refreshes its N, Omega and h from them,
+!> and rates and time-step limits are this process's particles' only.
+!>
 !> Work arrays live in a module workspace allocated once and reused.
 module sph_sr_step
   use sph_kinds, only: dp
@@ -45,10 +51,11 @@ module sph_sr_step
   use sph_config, only: sph_options_t, BOUNDARY_MIRROR, PHYSICS_SPECIAL_RELATIVISTIC, &
                         PHYSICS_GENERAL_RELATIVISTIC, ENERGY_VARIABLE_ENTROPY
   use sph_kernels, only: kernel_support
-  use sph_neighbours, only: cell_grid_t, build_grid, check_search_radius, wrap_periodic
+  use sph_neighbours, only: cell_grid_t, grid_frame_t, build_grid, check_search_radius, &
+                            wrap_periodic
   use sph_density, only: compute_density
-  use sph_step, only: particle_state_t, step_info_t, check_state, check_time_step, &
-                      update_switches
+  use sph_step, only: particle_state_t, step_info_t, halo_exchanger_t, check_state, &
+                      check_time_step, update_switches
   use sph_sr_hydro, only: compute_sr_forces
   use sph_sr_primitives, only: sr_conserved, sr_recover, sr_sound_speed, RECOVER_OK, &
                                RECOVER_NOT_FINITE, RECOVER_DENSITY, RECOVER_UNPHYSICAL
@@ -95,14 +102,15 @@ contains
 
   !> Initial conditions: check them, sum N, set S and epsilon from the
   !> primitives (v, u) and N, and evaluate the rates and time-step limits.
-  subroutine sr_initialise(opt, s, momentum, energy, info, status, message)
+  subroutine sr_initialise(opt, s, momentum, energy, info, status, message, exchanger)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
     real(dp), intent(inout) :: momentum(:, :), energy(:)
     type(step_info_t), intent(out) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
-    integer :: a, nd, failure
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
+    integer :: a, nd, failure, active
     character(len=120) :: text
     logical :: general
 
@@ -114,49 +122,55 @@ contains
       return
     end if
     general = opt%physics == PHYSICS_GENERAL_RELATIVISTIC
-    call check_state(opt, s, status, message)
-    if (status /= SPH_OK) return
     nd = opt%ndim
-    do a = 1, s%n
-      if (general) then
-        if (opt%test_particles .and. s%u(a) /= 0.0_dp) then
-          write (text, '(a,i0,a)') 'particle ', a, ': test particles are dust and need u = 0'
+    active = s%n - s%halo
+    ! Local checks end this block; with an exchanger all processes then agree.
+    local_checks: block
+      call check_state(opt, s, status, message)
+      if (status /= SPH_OK) exit local_checks
+      do a = 1, active
+        if (general) then
+          if (opt%test_particles .and. s%u(a) /= 0.0_dp) then
+            write (text, '(a,i0,a)') 'particle ', a, ': test particles are dust and need u = 0'
+            call set_error(status, message, SPH_ERR_STATE, trim(text))
+            exit local_checks
+          end if
+        else if (.not. norm2(s%v(1:nd, a)) < 1.0_dp) then
+          write (text, '(a,i0,a)') 'particle ', a, ': |v| must be below the speed of light (1)'
           call set_error(status, message, SPH_ERR_STATE, trim(text))
-          return
+          exit local_checks
         end if
-      else if (.not. norm2(s%v(1:nd, a)) < 1.0_dp) then
-        write (text, '(a,i0,a)') 'particle ', a, ': |v| must be below the speed of light (1)'
-        call set_error(status, message, SPH_ERR_STATE, trim(text))
-        return
-      end if
-    end do
-    call ensure_workspace(s%n, nd, status, message)
+      end do
+      call ensure_workspace(s%n, nd, status, message)
+    end block local_checks
+    if (present(exchanger)) call exchanger%agree(status, message)
     if (status /= SPH_OK) return
     if (.not. opt%test_particles) then
-      call density_pass(opt, s, s%v, info, status, message)
+      call density_pass(opt, s, s%v, info, status, message, exchanger)
       if (status /= SPH_OK) return
     end if
-    do a = 1, s%n
+    ! S and epsilon of every particle, the halo's too (from the same v, u, N).
+    conserved_values: do a = 1, s%n
       if (general) then
         call metric_conserved(opt, nd, s%x(:, a), s%v(:, a), s%u(a), s%rho(a), &
                               momentum(:, a), energy(a), work%lorentz(a), failure)
+        if (a > active .or. status /= SPH_OK) cycle conserved_values
         if (failure /= RECOVER_OK) then
           write (text, '(a,i0,a)') 'particle ', a, ': its velocity is not timelike in the '// &
             'metric (faster than light there)'
           call set_error(status, message, SPH_ERR_STATE, trim(text))
-          return
-        end if
-        if (.not. opt%test_particles .and. .not. norm2(s%v(1:nd, a)) < 1.0_dp) then
+        else if (.not. opt%test_particles .and. .not. norm2(s%v(1:nd, a)) < 1.0_dp) then
           call recovery_error(a, RECOVER_COORDINATE_SPEED, status, message)
-          return
         end if
       else
         call sr_conserved(nd, opt%gamma, s%v(:, a), s%u(a), s%rho(a), momentum(:, a), &
                           energy(a), work%lorentz(a))
       end if
-    end do
+    end do conserved_values
+    if (present(exchanger)) call exchanger%agree(status, message)
+    if (status /= SPH_OK) return
     call primitive_extras(opt, s)
-    call force_pass(opt, s, status, message)
+    call force_pass(opt, s, status, message, exchanger)
     if (status /= SPH_OK) return
     call sr_timestep(opt, s, momentum, energy, info%dt_courant, info%dt_force)
   end subroutine sr_initialise
@@ -166,7 +180,7 @@ contains
   !> step by the continuity equation, dN/dt = -N div v; the rates at the new
   !> positions use S, epsilon predicted to the end of the step, and the
   !> second kick corrects them (as sph_step does for v and u).
-  subroutine sr_advance(opt, s, momentum, energy, dt, info, status, message)
+  subroutine sr_advance(opt, s, momentum, energy, dt, info, status, message, exchanger)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
     real(dp), intent(inout) :: momentum(:, :), energy(:)
@@ -174,13 +188,14 @@ contains
     type(step_info_t), intent(out) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
     integer :: a, nd, axis
     logical :: general, entropy
 
     info = step_info_t()
     call check_time_step(opt, dt, status, message)
-    if (status /= SPH_OK) return
-    call ensure_workspace(s%n, opt%ndim, status, message)
+    if (status == SPH_OK) call ensure_workspace(s%n, opt%ndim, status, message)
+    if (present(exchanger)) call exchanger%agree(status, message)
     if (status /= SPH_OK) return
     nd = opt%ndim
     general = opt%physics == PHYSICS_GENERAL_RELATIVISTIC
@@ -210,15 +225,18 @@ contains
     if (general) then
       call split_rates(opt, s)
       call metric_kick_drift(opt, s, momentum, dt, status, message)
-      if (status /= SPH_OK) return
     else
       call recover_range(opt, s, s%x, work%s_half, work%eps_half, work%n_half, work%v_half, &
                          work%u_half, work%p_half, status, message)
-      if (status /= SPH_OK) return
-      do a = 1, s%n
-        s%x(1:nd, a) = s%x(1:nd, a) + dt*work%v_half(1:nd, a)
-      end do
+      if (status == SPH_OK) then
+        do a = 1, s%n
+          s%x(1:nd, a) = s%x(1:nd, a) + dt*work%v_half(1:nd, a)
+        end do
+      end if
     end if
+    ! The density pass spans the processes: all of them must get there.
+    if (present(exchanger)) call exchanger%agree(status, message)
+    if (status /= SPH_OK) return
     ! A particle that crossed a mirror wall is reflected, its momentum too.
     do axis = 1, nd
       if (opt%boundary(axis) /= BOUNDARY_MIRROR) cycle
@@ -258,7 +276,7 @@ contains
 
     ! d(div v)/dt of the Cullen & Dehnen switch is differenced across the step.
     work%divv_old(1:s%n) = s%divv(1:s%n)
-    call evaluate_rates(opt, s, momentum, energy, work%v_half, info, status, message)
+    call evaluate_rates(opt, s, momentum, energy, work%v_half, info, status, message, exchanger)
     if (status /= SPH_OK) return
     ! The second kick takes the new hydrodynamic rate (and F_g at x_n+1, S_n+1/2).
     if (general) call split_rates(opt, s)
@@ -428,7 +446,8 @@ contains
 
   !> The evaluation at the positions of the state: N and its grad-h factor
   !> (div v from `velocity`), the primitives from (S, epsilon, N), the rates.
-  subroutine evaluate_rates(opt, s, momentum, energy, velocity, info, status, message)
+  subroutine evaluate_rates(opt, s, momentum, energy, velocity, info, status, message, &
+                            exchanger)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
     real(dp), intent(inout) :: momentum(:, :), energy(:)
@@ -436,27 +455,30 @@ contains
     type(step_info_t), intent(inout) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
     status = SPH_OK
     message = ''
     if (.not. opt%test_particles) then
-      call density_pass(opt, s, velocity, info, status, message)
+      call density_pass(opt, s, velocity, info, status, message, exchanger)
       if (status /= SPH_OK) return
     end if
-    call rates_at_density(opt, s, momentum, energy, status, message)
+    call rates_at_density(opt, s, momentum, energy, status, message, exchanger)
   end subroutine evaluate_rates
 
   !> The primitives from (S, epsilon, N) and the rates, N summed already.
-  subroutine rates_at_density(opt, s, momentum, energy, status, message)
+  subroutine rates_at_density(opt, s, momentum, energy, status, message, exchanger)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
     real(dp), intent(inout) :: momentum(:, :), energy(:)
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
     call recover_range(opt, s, s%x, momentum, energy, s%rho, s%v, s%u, s%pressure, status, &
                        message)
+    if (present(exchanger)) call exchanger%agree(status, message)
     if (status /= SPH_OK) return
     call primitive_extras(opt, s)
-    call force_pass(opt, s, status, message)
+    call force_pass(opt, s, status, message, exchanger)
   end subroutine rates_at_density
 
   !> Primitives of every particle from (S, epsilon, N) (for tests and the
@@ -546,7 +568,8 @@ contains
       if (work%failure(a) == RECOVER_OK) v(1:nd, a) = v3(1:nd)
     end do
     !$omp end parallel do
-    call first_failure(s%n, status, message)
+    ! A halo copy fails where its owner does, which reports it.
+    call first_failure(s%n - s%halo, status, message)
   end subroutine recover_range
 
   !> The error of the first particle whose work%failure is set, if any.
@@ -601,23 +624,59 @@ contains
 
   !> N and its grad-h factor by the Newtonian h-rho iteration with the
   !> baryon numbers as masses (N_a = sum_b nu_b W_ab(h_a)); `v` gives div v.
-  subroutine density_pass(opt, s, v, info, status, message)
+  !> With an exchanger, the grid takes the frame of the whole set, the halo
+  !> is skipped and then refreshed from its owners (N, Omega, h, div v);
+  !> every process returns the status they agreed on.
+  subroutine density_pass(opt, s, v, info, status, message, exchanger)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
     real(dp), intent(in) :: v(:, :)
     type(step_info_t), intent(inout) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
+    type(grid_frame_t) :: frame
     real(dp) :: support
+    real(dp), allocatable :: fields(:, :)
     support = kernel_support(opt%kernel)
-    call build_grid(work%grid, opt, s%n, s%x, 0.5_dp*support*1.1_dp*minval(s%h(1:s%n)), &
-                    status, message)
+    call whole_set_frame(opt, s, frame, status, message, exchanger)
     if (status /= SPH_OK) return
-    call compute_density(opt, work%grid, s%n, s%x, v, s%mass, s%mass, s%frozen, s%h, &
-                         s%rho, s%omega, work%kappa, s%divv, work%shear2, work%matrix, &
-                         work%velocity_gradient, work%failure, info%h_iterations, &
-                         status, message)
+    call build_grid(work%grid, opt, s%n, s%x, 0.5_dp*support*1.1_dp*frame%h_min, &
+                    status, message, frame=frame)
+    if (status == SPH_OK) &
+      call compute_density(opt, work%grid, s%n, s%x, v, s%mass, s%mass, s%frozen, s%h, &
+                           s%rho, s%omega, work%kappa, s%divv, work%shear2, work%matrix, &
+                           work%velocity_gradient, work%failure, info%h_iterations, &
+                           status, message, active=s%n - s%halo)
+    if (.not. present(exchanger)) return
+    call exchanger%agree(status, message)
+    if (status /= SPH_OK) return
+    ! The relativistic pair terms need no per-particle matrices: kappa only.
+    allocate (fields(1, s%n))
+    fields(1, :) = work%kappa(1:s%n)
+    call exchanger%exchange_values(opt, s, fields, status, message)
+    work%kappa(1:s%n) = fields(1, :)
   end subroutine density_pass
+
+  !> The frame of the grids: from the exchanger, or that of s itself.
+  subroutine whole_set_frame(opt, s, frame, status, message, exchanger)
+    type(sph_options_t), intent(in) :: opt
+    type(particle_state_t), intent(in) :: s
+    type(grid_frame_t), intent(out) :: frame
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
+    if (present(exchanger)) then
+      call exchanger%frame(opt, s, frame, status, message)
+    else
+      status = SPH_OK
+      message = ''
+      frame%given = .false.
+      frame%count = s%n
+      frame%h_min = minval(s%h(1:s%n))
+      frame%h_max = maxval(s%h(1:s%n))
+    end if
+  end subroutine whole_set_frame
 
   !> gamma, w, P and c of every particle from v, u and N (for the frozen
   !> ones also P, which recovery does not touch).
@@ -663,11 +722,13 @@ contains
   end subroutine primitive_extras
 
   !> The pair grid with the converged h, then the relativistic forces.
-  subroutine force_pass(opt, s, status, message)
+  subroutine force_pass(opt, s, status, message, exchanger)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
+    type(grid_frame_t) :: frame
     real(dp) :: support
     status = SPH_OK
     message = ''
@@ -677,15 +738,18 @@ contains
       work%signal_speed(1:s%n) = 0.0_dp
     else
       support = kernel_support(opt%kernel)
-      call build_grid(work%grid, opt, s%n, s%x, 0.5_dp*support*minval(s%h(1:s%n)), &
-                      status, message, s%h, support)
+      call whole_set_frame(opt, s, frame, status, message, exchanger)
       if (status /= SPH_OK) return
-      call check_search_radius(work%grid, support*maxval(s%h(1:s%n)), status, message)
+      call build_grid(work%grid, opt, s%n, s%x, 0.5_dp*support*frame%h_min, &
+                      status, message, s%h, support, frame=frame)
+      if (status /= SPH_OK) return
+      call check_search_radius(work%grid, support*frame%h_max, status, message)
       if (status /= SPH_OK) return
       call compute_sr_forces(opt, work%grid, s%n, s%x, s%v, s%mass, s%u, s%h, s%rho, s%omega, &
                              s%pressure, s%sound_speed, work%lorentz, work%enthalpy, s%alpha, &
                              s%alpha_u, s%divv, s%frozen, s%acc, s%dudt, work%signal_speed, &
-                             work%laplacian_u, work%sign_ratio, work%density_rate)
+                             work%laplacian_u, work%sign_ratio, work%density_rate, &
+                             active=s%n - s%halo)
       if (opt%energy_variable == ENERGY_VARIABLE_ENTROPY) call entropy_rates(opt, s)
     end if
     if (opt%physics == PHYSICS_GENERAL_RELATIVISTIC) call add_metric_source(opt, s)
@@ -1018,7 +1082,7 @@ contains
     m = background_metric(opt)
     dt_courant = huge(1.0_dp)
     dt_force = huge(1.0_dp)
-    do a = 1, s%n
+    do a = 1, s%n - s%halo
       if (s%frozen(a) /= 0) cycle
       if (work%signal_speed(a) > 0.0_dp) &
         dt_courant = min(dt_courant, opt%courant*s%h(a)/work%signal_speed(a))

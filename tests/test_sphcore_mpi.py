@@ -5,10 +5,11 @@ of the others' particles before each step (fortran/mpi_domain.f90).  The
 central check: for the catalogue's cases in 1D, 2D and 3D, every particle's
 data in the final snapshot, the step count and the logged conserved totals
 are identical for 1 to 4 ranks (oversubscribed on this machine's 2 cores)
-and any number of threads.  Self-gravity takes the tree of the whole set on
-every rank (each rank evaluates its own particles) and sums the potential
-energy exactly.  What the distributed core does not do yet (sinks, the
-accretion radius, relativistic physics) is refused with a message naming it.
+and any number of threads, Newtonian and relativistic alike.  Self-gravity
+takes the tree of the whole set on every rank (each rank evaluates its own
+particles) and sums the potential energy exactly.  What the distributed core
+does not do yet (sinks, the GR accretion radius) is refused with a message
+naming it.
 """
 
 from __future__ import annotations
@@ -38,10 +39,12 @@ pytestmark = [
 
 #: Cases of the default run: every dimension, open, periodic and mirror
 #: boundaries, frozen particles, uniform gravity, a point explosion,
-#: self-gravity (with kernel softening), and self-gravity in an external
-#: potential.
+#: self-gravity (with kernel softening), self-gravity in an external
+#: potential, special relativity in 1D and 2D, and general relativity (the
+#: metric of a moving frame).
 QUICK = {("sod", 1), ("sod", 3), ("wall_shock", 3), ("sedov", 2), ("kh_triggered", 2),
-         ("rayleigh_taylor", 2), ("evrard", 3), ("polytrope", 3), ("tidal_disruption", 3)}
+         ("rayleigh_taylor", 2), ("evrard", 3), ("polytrope", 3), ("tidal_disruption", 3),
+         ("sr_shock_tube_1", 1), ("sr_square", 2), ("sr_shock_tube_moving", 1)}
 #: (ranks, threads per rank) against one process on one thread: the default
 #: run's, and the nightly tier's (up to 8 ranks, and 2 threads per rank).
 QUICK_LAYOUTS = ((2, 1), (3, 1), (4, 1))
@@ -198,6 +201,31 @@ def test_restart_on_another_number_of_ranks_continues_bit_for_bit(tmp_path):
                          f"restart on {ranks} ranks")
 
 
+def test_relativistic_restart_on_another_number_of_ranks_continues_bit_for_bit(tmp_path):
+    """A special-relativistic tube's snapshot written on 3 ranks (S and
+    epsilon travel with the particles), restarted on 2 ranks and on one
+    process: the end is that of the uninterrupted run on one process."""
+    param_file = case_params(tmp_path, "sr_shock_tube_1", 1, fraction=0.1)
+    expected = final_state(_run_to(param_file, None, "ic_final.hdf5"))
+    assert int(expected["RestartData/Step"]) >= 8
+    _run_to(param_file, 3, "ic_final.hdf5")
+    middle = sorted(tmp_path.glob("snap_*.hdf5"))[1]
+    text = param_file.read_text().replace("ic_file = 'ic.h5'", f"ic_file = '{middle.name}'")
+    text = text.replace("output_file = 'ic_final.hdf5'", "output_file = 'restarted.hdf5'")
+    text = text.replace("snapshot_prefix = 'snap'", "snapshot_prefix = 'again'\n  restart = .true.")
+    restart_file = tmp_path / "restart.nml"
+    restart_file.write_text(text)
+    for ranks in (2, None):
+        assert_identical(final_state(_run_to(restart_file, ranks, "restarted.hdf5")), expected,
+                         f"relativistic restart on {ranks} ranks")
+
+
+def _run_to(param_file: Path, ranks: int | None, output: str) -> Path:
+    result = run_ranks(param_file, ranks)
+    assert result.returncode == 0, result.stderr[-2000:]
+    return param_file.parent / output
+
+
 def test_input_error_ends_every_rank_with_one_message(tmp_path):
     param_file = write_namelist(tmp_path / "run.nml", {"ic_file": "missing.hdf5",
                                                        "output_file": "final.hdf5",
@@ -229,7 +257,7 @@ def test_failing_particle_on_one_rank_ends_every_rank(tmp_path):
 
 
 @pytest.mark.parametrize("name, dim, refused", [
-    ("sr_square", 2, "physics = special-relativistic"),
+    ("geodesic_plunge", 3, "accretion_radius > 0"),
     ("kepler_binary", 3, "sinks (PartType5)"),
 ])
 def test_unsupported_physics_is_refused_by_name(tmp_path, name, dim, refused):
@@ -276,8 +304,8 @@ def test_suite_units_with_ranks_leave_out_what_is_not_distributed():
     units = work_units("nightly", codes=["sphcore"], ranks=3)
     names = {(unit.case, unit.dim) for unit in units}
     assert all(unit.ranks == 3 for unit in units)
-    assert ("sod", 3) in names and ("polytrope", 3) in names and ("sr_square", 2) not in names
-    assert ("kepler_binary", 3) not in names
+    assert ("sod", 3) in names and ("polytrope", 3) in names and ("sr_square", 2) in names
+    assert ("kepler_binary", 3) not in names and ("bondi", 3) not in names
     assert all(not_distributed(load_case(case), dim) is None for case, dim in names)
 
 
