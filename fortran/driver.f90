@@ -250,7 +250,8 @@ contains
   !> keep_entropy and energy_released as there).
   subroutine driver_sr_rates(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
                             sound_speed, alpha, alpha_u, divv, potential, frozen, momentum, energy, &
-                            keep_entropy, energy_released, info, status, message)
+                            keep_entropy, energy_released, info, status, message, halo, &
+                            exchanger)
     integer, intent(in) :: ndim, n
     real(dp), intent(inout), target, contiguous :: x(:, :), v(:, :), acc(:, :)
     real(dp), intent(inout), target, contiguous :: mass(:), u(:), dudt(:), h(:), rho(:), &
@@ -264,6 +265,9 @@ contains
     type(step_info_t), intent(out) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    !> As for driver_derivatives (sphcore with MPI).
+    integer, intent(in), optional :: halo
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
     type(particle_state_t) :: s
     type(team_t) :: team
 
@@ -271,11 +275,12 @@ contains
     call bind_state(ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
                     sound_speed, alpha, alpha_u, divv, potential, frozen, s, status, message)
     if (status /= SPH_OK) return
-    call require_something(n, 0, status, message)
+    if (.not. present(exchanger)) call require_something(n, 0, status, message)
     if (status /= SPH_OK) return
+    if (present(halo)) s%halo = halo
     call enter_team(active_options, n, team)
     call sr_rates(active_options, s, momentum, energy, keep_entropy, energy_released, info, &
-                  status, message)
+                  status, message, exchanger)
     call leave_team(team)
   end subroutine driver_sr_rates
 

@@ -794,7 +794,8 @@ contains
     all_order = [(k, k=1, total)]
     call merge_sort(total, ids, all_order)
     recvbuf(:, 1:total) = recvbuf(:, all_order)
-    call resize_particles(whole, total, 0)
+    ! The writer wants arrays of exactly n (fewer after an accretion).
+    call resize_particles(whole, total, 0, exact=.true.)
     call unpack_particles(recvbuf, whole, 1)
   end subroutine gather_state
 
@@ -867,15 +868,25 @@ contains
 
   !> Room for n particles, the first `keep` kept.  The arrays grow by a
   !> quarter beyond what is needed and never shrink, so that the halo of
-  !> every step does not reallocate them (the particles are 1..snap%n).
-  subroutine resize_particles(snap, n, keep)
+  !> every step does not reallocate them (the particles are 1..snap%n);
+  !> with `exact` they hold exactly n.
+  subroutine resize_particles(snap, n, keep, exact)
     type(snapshot_t), intent(inout) :: snap
     integer, intent(in) :: n, keep
+    logical, intent(in), optional :: exact
     integer :: nd, capacity
+    logical :: exactly
     nd = snap%ndim
     snap%n = n
-    if (n <= size(snap%mass)) return
-    capacity = max(n, int(1.25_dp*real(n, dp)))
+    exactly = .false.
+    if (present(exact)) exactly = exact
+    if (exactly) then
+      if (n == size(snap%mass)) return
+      capacity = n
+    else
+      if (n <= size(snap%mass)) return
+      capacity = max(n, int(1.25_dp*real(n, dp)))
+    end if
     call resize_matrix(snap%x)
     call resize_matrix(snap%v)
     call resize_matrix(snap%acc)

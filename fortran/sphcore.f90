@@ -749,7 +749,8 @@ program sphcore
                      MPI_Wtime
   use sph_mpi_domain, only: domain_t, domain_start, balance, migrate, build_halo, drop_halo, &
                             gather_state, share_out, global_max, global_min, global_sum, &
-                            reduce_step_info
+                            global_sum_int, reduce_step_info
+  use sph_exact_sum, only: exact_sum_t, exact_add, exact_value
   !$ use omp_lib, only: omp_get_max_threads
   implicit none
 
@@ -793,6 +794,8 @@ program sphcore
   integer(i8) :: accreted_total
   !> GR accretion radius: totals of the particles removed (see restart_data_t%absorbed).
   real(dp) :: absorbed(8)
+  !> Energy the gas gives up to keep its entropy after an accretion (sr_rates).
+  real(dp) :: released
   integer(i8) :: next_output, next_snapshot, limit_count(LIMIT_COURANT:LIMIT_GRAVITY)
   integer(int64) :: clock_start, clock_end, clock_rate
   real(dp) :: time, t_end, target, t_output, dt, dt_next, energy0, energy, wall
@@ -1197,7 +1200,6 @@ contains
     ! Each item with a leading ', ' (the first one's dropped below).
     what = ''
     if (ns > 0) what = what//', sinks (PartType5)'
-    if (par%accretion_radius > 0.0_dp) what = what//', accretion_radius > 0'
     if (len(what) > 0) call die(EXIT_USAGE, trim(param_file)//': '//what(3:)// &
                                 ': not supported with more than one MPI rank yet')
   end subroutine refuse_unsupported
@@ -1207,10 +1209,16 @@ contains
   !> the ranks find it was too thin; then the halo is dropped and the time-
   !> step limits are taken over all ranks.  status and message are those
   !> every rank agreed on.
-  subroutine with_halo(initial)
+  subroutine with_halo(initial, rates)
     logical, intent(in) :: initial
+    !> With initial: the relativistic rates of the current state, S kept
+    !> (after the accretion boundary; sets `released`).
+    logical, intent(in), optional :: rates
     type(snapshot_t) :: backup
     real(dp) :: thicken, core_started, waited
+    logical :: rates_only
+    rates_only = .false.
+    if (present(rates)) rates_only = rates
     backup = snap
     thicken = 1.0_dp
     do
@@ -1218,7 +1226,13 @@ contains
       n = snap%n
       core_started = MPI_Wtime()
       waited = dom%comm_seconds
-      if (initial .and. relativistic) then
+      if (rates_only) then
+        call driver_sr_rates(nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, snap%dudt, &
+                             snap%h, snap%rho, snap%omega, snap%pressure, snap%sound_speed, &
+                             snap%alpha, snap%alpha_u, snap%divv, snap%potential, snap%frozen, &
+                             snap%momentum, snap%energy, .not. par%test_particles, released, &
+                             info, status, message, halo=dom%halo, exchanger=dom)
+      else if (initial .and. relativistic) then
         call driver_sr_derivatives(nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, &
                                    snap%dudt, snap%h, snap%rho, snap%omega, snap%pressure, &
                                    snap%sound_speed, snap%alpha, snap%alpha_u, snap%divv, &
@@ -1397,46 +1411,63 @@ contains
 
   !> The GR accretion boundary after a step (as Simulation._absorb does):
   !> particles whose spheroidal radius is below accretion_radius leave every
-  !> per-particle array, their totals added to `absorbed`, with the energy the
-  !> others give up to keep their entropy as their neighbours vanish.
+  !> per-particle array, their totals added to `absorbed` (exact sums, over
+  !> all ranks when distributed), with the energy the others give up to keep
+  !> their entropy as their neighbours vanish.
   subroutine absorb_particles()
     integer, allocatable :: keep(:)
     logical, allocatable :: inside(:)
-    real(dp) :: x3(3), s3(3), released
-    integer :: a
+    type(exact_sum_t) :: gone(8)
+    real(dp) :: x3(3), s3(3), terms(8)
+    integer :: a, k, left, removed
     allocate (inside(n))
     do a = 1, n
       x3 = 0.0_dp
       x3(1:nd) = snap%x(:, a)
       inside(a) = spheroidal_radius(background_metric(opt), x3) < par%accretion_radius
     end do
-    if (.not. any(inside)) return
-    if (all(inside)) call die(EXIT_RUN_FAILED, 'every particle fell inside the accretion '// &
-                              'radius by t = '//real_text(time))
+    removed = count(inside)
+    left = n - removed
+    if (distributed) then
+      removed = global_sum_int(dom, removed)
+      left = global_sum_int(dom, left)
+    end if
+    if (removed == 0) return
+    if (left == 0) call die(EXIT_RUN_FAILED, 'every particle fell inside the accretion '// &
+                            'radius by t = '//real_text(time))
     do a = 1, n
       if (.not. inside(a)) cycle
       x3 = 0.0_dp
       x3(1:nd) = snap%x(:, a)
       s3 = 0.0_dp
       s3(1:nd) = snap%momentum(:, a)
-      absorbed(1) = absorbed(1) + snap%mass(a)
-      absorbed(2) = absorbed(2) + snap%mass(a)*snap%energy(a)
-      absorbed(3:5) = absorbed(3:5) + snap%mass(a)*s3
-      absorbed(6:8) = absorbed(6:8) + snap%mass(a)*[x3(2)*s3(3) - x3(3)*s3(2), &
-                                                    x3(3)*s3(1) - x3(1)*s3(3), &
-                                                    x3(1)*s3(2) - x3(2)*s3(1)]
-      accreted_total = accreted_total + 1
+      terms = [snap%mass(a), snap%mass(a)*snap%energy(a), snap%mass(a)*s3, &
+               snap%mass(a)*[x3(2)*s3(3) - x3(3)*s3(2), x3(3)*s3(1) - x3(1)*s3(3), &
+                             x3(1)*s3(2) - x3(2)*s3(1)]]
+      do k = 1, 8
+        call exact_add(gone(k), terms(k))
+      end do
     end do
+    do k = 1, 8
+      if (distributed) call dom%sum_over_processes(gone(k))
+      absorbed(k) = absorbed(k) + exact_value(gone(k))
+    end do
+    accreted_total = accreted_total + removed
     keep = pack([(a, a=1, n)], .not. inside)
     call keep_particles(keep)
     ! The others' rates without them, each keeping its entropy; the energy
     ! that takes from them is the boundary's (sph_sr_step's sr_rates;
     ! Simulation._absorb).
-    call driver_sr_rates(nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, snap%dudt, &
-                         snap%h, snap%rho, snap%omega, snap%pressure, snap%sound_speed, &
-                         snap%alpha, snap%alpha_u, snap%divv, snap%potential, snap%frozen, &
-                         snap%momentum, snap%energy, .not. par%test_particles, released, info, &
-                         status, message)
+    if (distributed) then
+      dom%owned = n
+      call with_halo(initial=.true., rates=.true.)
+    else
+      call driver_sr_rates(nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, snap%dudt, &
+                           snap%h, snap%rho, snap%omega, snap%pressure, snap%sound_speed, &
+                           snap%alpha, snap%alpha_u, snap%divv, snap%potential, snap%frozen, &
+                           snap%momentum, snap%energy, .not. par%test_particles, released, &
+                           info, status, message)
+    end if
     if (status /= SPH_OK) call die(EXIT_RUN_FAILED, 'after the accretion at t = '// &
                                    real_text(time)//': '//message)
     absorbed(2) = absorbed(2) + released

@@ -63,6 +63,7 @@ module sph_sr_step
                         spheroidal_radius
   use sph_gr_primitives, only: gr_conserved, gr_recover, gr_recover_entropy, &
                                geodesic_velocity, generalised_lorentz, RECOVER_SPACELIKE
+  use sph_exact_sum, only: exact_sum_t, exact_add, exact_value
   implicit none
   private
 
@@ -319,7 +320,7 @@ contains
   !> summed in particle order, is what the boundary took from the gas left, for
   !> the caller's count of absorbed totals.
   subroutine sr_rates(opt, s, momentum, energy, keep_entropy, energy_released, info, status, &
-                      message)
+                      message, exchanger)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
     real(dp), intent(inout) :: momentum(:, :), energy(:)
@@ -328,6 +329,8 @@ contains
     type(step_info_t), intent(out) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
+    type(exact_sum_t) :: released
     integer :: a
     logical :: entropy
 
@@ -340,13 +343,13 @@ contains
       return
     end if
     call check_state(opt, s, status, message)
-    if (status /= SPH_OK) return
-    call ensure_workspace(s%n, opt%ndim, status, message)
+    if (status == SPH_OK) call ensure_workspace(s%n, opt%ndim, status, message)
+    if (present(exchanger)) call exchanger%agree(status, message)
     if (status /= SPH_OK) return
     entropy = opt%energy_variable == ENERGY_VARIABLE_ENTROPY
     if (.not. opt%test_particles) then
       if (keep_entropy .or. entropy) call store_entropy(opt, s)
-      call density_pass(opt, s, s%v, info, status, message)
+      call density_pass(opt, s, s%v, info, status, message, exchanger)
       if (status /= SPH_OK) return
       if (entropy) then
         ! The entropy variable keeps K anyway: recover_range turns it into epsilon.
@@ -355,18 +358,23 @@ contains
           if (s%frozen(a) == 0) energy(a) = work%entropy(a)
         end do
       else if (keep_entropy) then
-        call energy_at_entropy(opt, s, momentum, energy, energy_released, status, message)
+        call energy_at_entropy(opt, s, momentum, energy, released, status, message)
+        if (present(exchanger)) call exchanger%agree(status, message)
         if (status /= SPH_OK) return
       end if
     end if
-    call rates_at_density(opt, s, momentum, energy, status, message)
+    call rates_at_density(opt, s, momentum, energy, status, message, exchanger)
+    if (present(exchanger)) call exchanger%agree(status, message)
     if (status /= SPH_OK) return
     if (entropy) then
-      ! In particle order, so the same bits for any number of threads.
-      do a = 1, s%n
-        energy_released = energy_released + s%mass(a)*(work%eps_half(a) - energy(a))
+      do a = 1, s%n - s%halo
+        call exact_add(released, s%mass(a)*(work%eps_half(a) - energy(a)))
       end do
     end if
+    ! An exact sum: the same bits for any number of threads or processes.
+    if (present(exchanger) .and. (entropy .or. keep_entropy)) &
+      call exchanger%sum_over_processes(released)
+    energy_released = exact_value(released)
     call sr_timestep(opt, s, momentum, energy, info%dt_courant, info%dt_force)
   end subroutine sr_rates
 
@@ -396,13 +404,14 @@ contains
   end subroutine store_entropy
 
   !> epsilon of every moving particle from its S, the stored K and the new N*
-  !> (gr_recover_entropy); released = sum nu (epsilon_old - epsilon_new).
+  !> (gr_recover_entropy); released += sum nu (epsilon_old - epsilon_new) over
+  !> this process's particles.
   subroutine energy_at_entropy(opt, s, momentum, energy, released, status, message)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
     real(dp), intent(in) :: momentum(:, :)
     real(dp), intent(inout) :: energy(:)
-    real(dp), intent(out) :: released
+    type(exact_sum_t), intent(inout) :: released
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     type(metric_t) :: m
@@ -411,7 +420,6 @@ contains
     integer :: a, nd
     status = SPH_OK
     message = ''
-    released = 0.0_dp
     nd = opt%ndim
     m = background_metric(opt)
     !$omp parallel do default(shared) &
@@ -435,11 +443,10 @@ contains
       work%eps_half(a) = eps
     end do
     !$omp end parallel do
-    call first_failure(s%n, status, message)
+    call first_failure(s%n - s%halo, status, message)
     if (status /= SPH_OK) return
-    ! In particle order, so the same bits for any number of threads.
     do a = 1, s%n
-      released = released + s%mass(a)*(energy(a) - work%eps_half(a))
+      if (a <= s%n - s%halo) call exact_add(released, s%mass(a)*(energy(a) - work%eps_half(a)))
       energy(a) = work%eps_half(a)
     end do
   end subroutine energy_at_entropy

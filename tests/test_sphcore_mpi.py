@@ -7,9 +7,9 @@ data in the final snapshot, the step count and the logged conserved totals
 are identical for 1 to 4 ranks (oversubscribed on this machine's 2 cores)
 and any number of threads, Newtonian and relativistic alike.  Self-gravity
 takes the tree of the whole set on every rank (each rank evaluates its own
-particles) and sums the potential energy exactly.  What the distributed core
-does not do yet (sinks, the GR accretion radius) is refused with a message
-naming it.
+particles) and sums the potential energy exactly; the totals of what the GR
+accretion radius removes are exact sums over the ranks too.  What the
+distributed core does not do yet (sinks) is refused with a message naming it.
 """
 
 from __future__ import annotations
@@ -41,10 +41,11 @@ pytestmark = [
 #: boundaries, frozen particles, uniform gravity, a point explosion,
 #: self-gravity (with kernel softening), self-gravity in an external
 #: potential, special relativity in 1D and 2D, and general relativity (the
-#: metric of a moving frame).
+#: metric of a moving frame; Bondi accretion through the accretion radius).
 QUICK = {("sod", 1), ("sod", 3), ("wall_shock", 3), ("sedov", 2), ("kh_triggered", 2),
          ("rayleigh_taylor", 2), ("evrard", 3), ("polytrope", 3), ("tidal_disruption", 3),
-         ("sr_shock_tube_1", 1), ("sr_square", 2), ("sr_shock_tube_moving", 1)}
+         ("sr_shock_tube_1", 1), ("sr_square", 2), ("sr_shock_tube_moving", 1),
+         ("bondi_entropy", 3)}
 #: (ranks, threads per rank) against one process on one thread: the default
 #: run's, and the nightly tier's (up to 8 ranks, and 2 threads per rank).
 QUICK_LAYOUTS = ((2, 1), (3, 1), (4, 1))
@@ -257,7 +258,6 @@ def test_failing_particle_on_one_rank_ends_every_rank(tmp_path):
 
 
 @pytest.mark.parametrize("name, dim, refused", [
-    ("geodesic_plunge", 3, "accretion_radius > 0"),
     ("kepler_binary", 3, "sinks (PartType5)"),
 ])
 def test_unsupported_physics_is_refused_by_name(tmp_path, name, dim, refused):
@@ -305,7 +305,7 @@ def test_suite_units_with_ranks_leave_out_what_is_not_distributed():
     names = {(unit.case, unit.dim) for unit in units}
     assert all(unit.ranks == 3 for unit in units)
     assert ("sod", 3) in names and ("polytrope", 3) in names and ("sr_square", 2) in names
-    assert ("kepler_binary", 3) not in names and ("bondi", 3) not in names
+    assert ("kepler_binary", 3) not in names and ("bondi", 3) in names
     assert all(not_distributed(load_case(case), dim) is None for case, dim in names)
 
 

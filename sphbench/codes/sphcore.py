@@ -83,8 +83,6 @@ def not_distributed(case: Case, dim: int) -> str | None:
     options = case.options(case.parameters, dim)
     if getattr(family(case.family), "POINT_MASSES", False):
         return "sinks (PartType5)"
-    if options.accretion_radius > 0.0:
-        return "accretion_radius > 0"
     return None
 
 
