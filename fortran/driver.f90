@@ -140,7 +140,7 @@ contains
   !> removes those particles before the next step.
   subroutine driver_accrete(ndim, n, x, v, acc, mass, frozen, ns, sink_x, sink_v, sink_acc, &
                             sink_spin, sink_torque, sink_mass, sink_radius, sink_softening, &
-                            accreted, count, status, message)
+                            accreted, count, status, message, exchanger)
     integer, intent(in) :: ndim, n, ns
     real(dp), intent(in) :: x(:, :), v(:, :), acc(:, :), mass(:)
     integer, intent(in) :: frozen(:)
@@ -151,6 +151,8 @@ contains
     integer, intent(out) :: accreted(:), count
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    !> sphcore with MPI: the sums over the accreted gas span the processes.
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
     type(sink_state_t) :: sinks
     status = SPH_OK
     message = ''
@@ -175,7 +177,7 @@ contains
     sinks%radius => sink_radius
     sinks%softening => sink_softening
     call accrete_gas(active_options, n, x, v, acc, mass, frozen, sinks, accreted, count, &
-                     status, message)
+                     status, message, exchanger)
   end subroutine driver_accrete
 
   !> Special-relativistic initial conditions: from the primitives v, u (rest

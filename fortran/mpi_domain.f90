@@ -744,18 +744,27 @@ contains
     end subroutine reserve
   end subroutine domain_gather_sources
 
-  !> The digits of an exact sum added over all ranks (integer sums: exact,
-  !> in any order), so every rank holds the whole sum.
-  subroutine domain_sum(self, total)
+  !> The digits of exact sums added over all ranks (integer sums: exact, in
+  !> any order), so every rank holds the whole sums; one reduction for all.
+  subroutine domain_sum(self, totals)
     class(domain_t), intent(inout) :: self
-    type(exact_sum_t), intent(inout) :: total
+    type(exact_sum_t), intent(inout) :: totals(:)
+    integer(i8), allocatable :: digits(:, :)
     real(dp) :: started
+    integer :: k
+    if (size(totals) == 0) return
     started = MPI_Wtime()
+    allocate (digits(EXACT_DIGITS, size(totals)))
     ! Normalised digits are below 2^32: up to 2^31 ranks cannot overflow.
-    call exact_normalise(total)
-    call MPI_Allreduce(MPI_IN_PLACE, total%digits, EXACT_DIGITS, MPI_INTEGER8, MPI_SUM, &
-                       self%comm)
-    call exact_normalise(total)
+    do k = 1, size(totals)
+      call exact_normalise(totals(k))
+      digits(:, k) = totals(k)%digits
+    end do
+    call MPI_Allreduce(MPI_IN_PLACE, digits, size(digits), MPI_INTEGER8, MPI_SUM, self%comm)
+    do k = 1, size(totals)
+      totals(k)%digits = digits(:, k)
+      call exact_normalise(totals(k))
+    end do
     self%comm_seconds = self%comm_seconds + (MPI_Wtime() - started)
   end subroutine domain_sum
 
@@ -797,6 +806,20 @@ contains
     ! The writer wants arrays of exactly n (fewer after an accretion).
     call resize_particles(whole, total, 0, exact=.true.)
     call unpack_particles(recvbuf, whole, 1)
+    ! Every rank holds all the sinks, the same bits.
+    whole%ns = snap%ns
+    if (snap%ns > 0) then
+      whole%sink_x = snap%sink_x
+      whole%sink_v = snap%sink_v
+      whole%sink_acc = snap%sink_acc
+      whole%sink_spin = snap%sink_spin
+      whole%sink_torque = snap%sink_torque
+      whole%sink_mass = snap%sink_mass
+      whole%sink_radius = snap%sink_radius
+      whole%sink_softening = snap%sink_softening
+      whole%sink_potential = snap%sink_potential
+      whole%sink_ids = snap%sink_ids
+    end if
   end subroutine gather_state
 
   ! ------------------------------------------------------------------ helpers

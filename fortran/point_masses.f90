@@ -18,16 +18,15 @@
 !>   angular momentum goes into the sink's spin, so that mass, momentum and
 !>   angular momentum are conserved exactly.
 !>
-!> Sums over gas run in the order the caller gives (the cell order of the
-!> neighbour grid, by position), in fixed blocks summed in block order, so
-!> the results are the same bits for any thread count and any order of the
-!> particles in memory; the gas's potential energy is an exact sum
-!> (sph_exact_sum), the same bits however the gas is shared out.  No state
-!> is kept in the module.
+!> Sums over the gas (its pull on the sinks, its potential energy, what it
+!> gives the sinks it joins) are exact (sph_exact_sum), so the results are
+!> the same bits for any thread count, any order of the particles in memory
+!> and any sharing of the gas between MPI processes (the caller adds the
+!> processes' sums).  No state is kept in the module.
 module sph_point_masses
   use sph_kinds, only: dp
   use sph_errors, only: SPH_OK, SPH_ERR_STATE, set_error
-  use sph_exact_sum, only: exact_sum_t, exact_add, exact_merge
+  use sph_exact_sum, only: exact_sum_t, exact_add, exact_merge, exact_value
   use sph_config, only: sph_options_t, POTENTIAL_NONE, POTENTIAL_POINT_MASS, &
                         POTENTIAL_PACZYNSKI_WIITA
   use sph_softening, only: softened_shapes
@@ -48,11 +47,10 @@ module sph_point_masses
     real(dp), pointer, contiguous :: softening(:) => null(), potential(:) => null()
   end type sink_state_t
 
-  public :: external_field, has_point_masses, point_mass_gravity, point_mass_time_step
-  public :: check_sinks, accrete
+  public :: external_field, has_point_masses, point_mass_gravity, sink_gravity, &
+            point_mass_time_step
+  public :: check_sinks, accretion_targets, accretion_spin, merge_accreted
 
-  !> Gas particles per block of the ordered sums (fixed: thread-count independent).
-  integer, parameter :: block_size = 2048
 
 contains
 
@@ -142,86 +140,91 @@ contains
   end subroutine check_sinks
 
   !> Add the gravity of the external potential and of the sinks to the gas
-  !> accelerations (of particles that move) and potentials, and set the
-  !> sinks' accelerations and potentials (external potential, gas and other
-  !> sinks).  `order(1:n)` is the order of the gas sums; only particles
+  !> accelerations (of particles that move) and potentials; only particles
   !> a <= active take part (the others are copies of another process's).
-  !> The potential energy of the point masses is sum_gas m (Phi_ext +
-  !> Phi_sinks), added to `gas_energy`, plus `sink_energy` = sum_sinks M
-  !> (Phi_ext + Phi_other sinks / 2).
-  subroutine point_mass_gravity(opt, n, active, x, mass, frozen, order, acc, potential, sinks, &
-                                gas_energy, sink_energy)
+  !> The gas's potential energy in them, sum m (Phi_ext + Phi_sinks), is
+  !> added to `energy`, and per sink the gas's pull and potential there,
+  !> sum_a m_a radial (x_a - x_i) (1:3) and sum_a m_a Phi_ai (4), to `pull`
+  !> (exact sums: the same for any order, thread count or sharing of the gas
+  !> between processes).  sink_gravity then completes the sinks.
+  subroutine point_mass_gravity(opt, n, active, x, mass, frozen, acc, potential, sinks, &
+                                energy, pull)
     type(sph_options_t), intent(in) :: opt
     integer, intent(in) :: n, active
     real(dp), intent(in) :: x(:, :), mass(:)
-    integer, intent(in) :: frozen(:), order(:)
+    integer, intent(in) :: frozen(:)
     real(dp), intent(inout) :: acc(:, :), potential(:)
-    type(sink_state_t), intent(inout) :: sinks
-    type(exact_sum_t), intent(inout) :: gas_energy
-    real(dp), intent(out) :: sink_energy
-    !> Per block and sink: the gas's pull on the sink (1:3) and its potential there (4).
-    real(dp), allocatable :: block_sink(:, :, :)
+    type(sink_state_t), intent(in) :: sinks
+    type(exact_sum_t), intent(inout) :: energy
+    type(exact_sum_t), intent(inout) :: pull(4, sinks%n)
     type(exact_sum_t) :: thread_energy
+    type(exact_sum_t), allocatable :: thread_pull(:, :)
     real(dp) :: g(3), phi, ge(3), phe, d(3), radial, pair_phi
-    integer :: nd, blocks, block, k, a, i, j, ns, first, last
+    integer :: nd, a, i, k, ns
     nd = opt%ndim
     ns = sinks%n
-    blocks = (n + block_size - 1)/block_size
-    allocate (block_sink(4, max(ns, 1), blocks))
-
-    ! Gas: external potential and sinks (each particle sums its own terms);
-    ! per block, the gas's terms on each sink (summed over the block in order).
-    !$omp parallel default(shared) private(first, last, k, a, i, g, phi, ge, phe, d, &
-    !$omp radial, pair_phi, thread_energy)
+    !$omp parallel default(shared) private(a, i, k, g, phi, ge, phe, d, radial, pair_phi, &
+    !$omp thread_energy, thread_pull)
     thread_energy = exact_sum_t()
+    allocate (thread_pull(4, ns))
     !$omp do schedule(static)
-    do block = 1, blocks
-      first = (block - 1)*block_size + 1
-      last = min(block*block_size, n)
-      block_sink(:, :, block) = 0.0_dp
-      do k = first, last
-        a = order(k)
-        if (a > active) cycle
-        g = 0.0_dp
-        call external_field(opt, x(1:nd, a), ge(1:nd), phe)
-        g(1:nd) = ge(1:nd)
-        phi = phe
-        do i = 1, ns
-          d = 0.0_dp
-          d(1:nd) = x(1:nd, a) - sinks%x(1:nd, i)
-          call sink_pair(opt, norm2(d), sinks%softening(i), sinks%softening(i), radial, pair_phi)
-          ! On the gas particle towards the sink, and the reaction on the sink.
-          g = g - sinks%mass(i)*radial*d
-          phi = phi + sinks%mass(i)*pair_phi
-          block_sink(1:3, i, block) = block_sink(1:3, i, block) + mass(a)*radial*d
-          block_sink(4, i, block) = block_sink(4, i, block) + mass(a)*pair_phi
+    do a = 1, min(n, active)
+      g = 0.0_dp
+      call external_field(opt, x(1:nd, a), ge(1:nd), phe)
+      g(1:nd) = ge(1:nd)
+      phi = phe
+      do i = 1, ns
+        d = 0.0_dp
+        d(1:nd) = x(1:nd, a) - sinks%x(1:nd, i)
+        call sink_pair(opt, norm2(d), sinks%softening(i), sinks%softening(i), radial, pair_phi)
+        ! On the gas particle towards the sink, and the reaction on the sink.
+        g = g - sinks%mass(i)*radial*d
+        phi = phi + sinks%mass(i)*pair_phi
+        do k = 1, 3
+          call exact_add(thread_pull(k, i), mass(a)*radial*d(k))
         end do
-        potential(a) = potential(a) + phi
-        call exact_add(thread_energy, mass(a)*phi)
-        if (frozen(a) == 0) acc(1:nd, a) = acc(1:nd, a) + g(1:nd)
+        call exact_add(thread_pull(4, i), mass(a)*pair_phi)
       end do
+      potential(a) = potential(a) + phi
+      call exact_add(thread_energy, mass(a)*phi)
+      if (frozen(a) == 0) acc(1:nd, a) = acc(1:nd, a) + g(1:nd)
     end do
     !$omp end do
     ! Exact sums merge in any order.
-    !$omp critical (point_mass_energy)
-    call exact_merge(gas_energy, thread_energy)
-    !$omp end critical (point_mass_energy)
-    !$omp end parallel
-
-    ! Sinks: the gas's pull, other sinks and the external potential.
-    sink_energy = 0.0_dp
+    !$omp critical (point_mass_sums)
+    call exact_merge(energy, thread_energy)
     do i = 1, ns
-      g = 0.0_dp
-      phi = 0.0_dp
-      do block = 1, blocks
-        g = g + block_sink(1:3, i, block)
-        phi = phi + block_sink(4, i, block)
+      do k = 1, 4
+        call exact_merge(pull(k, i), thread_pull(k, i))
       end do
+    end do
+    !$omp end critical (point_mass_sums)
+    !$omp end parallel
+  end subroutine point_mass_gravity
+
+  !> The sinks' accelerations and potentials: the gas's pull (`pull`, summed
+  !> over all the gas), the other sinks and the external potential; returns
+  !> sum_sinks M (Phi_ext + Phi_other sinks / 2), their part of the
+  !> potential energy.
+  subroutine sink_gravity(opt, sinks, pull, sink_energy)
+    type(sph_options_t), intent(in) :: opt
+    type(sink_state_t), intent(inout) :: sinks
+    type(exact_sum_t), intent(in) :: pull(4, sinks%n)
+    real(dp), intent(out) :: sink_energy
+    real(dp) :: g(3), phi, ge(3), phe, d(3), radial, pair_phi
+    integer :: nd, i, j, k
+    nd = opt%ndim
+    sink_energy = 0.0_dp
+    do i = 1, sinks%n
+      do k = 1, 3
+        g(k) = exact_value(pull(k, i))
+      end do
+      phi = exact_value(pull(4, i))
       call external_field(opt, sinks%x(1:nd, i), ge(1:nd), phe)
       g(1:nd) = g(1:nd) + ge(1:nd)
       phi = phi + phe
       sink_energy = sink_energy + sinks%mass(i)*phe
-      do j = 1, ns
+      do j = 1, sinks%n
         if (j == i) cycle
         d = 0.0_dp
         d(1:nd) = sinks%x(1:nd, i) - sinks%x(1:nd, j)
@@ -233,7 +236,7 @@ contains
       sinks%acc(1:nd, i) = g(1:nd)
       sinks%potential(i) = phi
     end do
-  end subroutine point_mass_gravity
+  end subroutine sink_gravity
 
   !> The pair terms of a sink interaction per unit G and source mass at
   !> separation r: radial = (phi'(r, eps_1) + phi'(r, eps_2)) / (2 r) (so the
@@ -297,38 +300,42 @@ contains
   !> Accretion onto sinks (Bate, Bonnell & Price 1995, sec. 2.2): a gas
   !> particle a that moves, lies within the accretion radius of sink i and
   !> is bound to it, e = |v_a - v_i|^2 / 2 + Phi_ai < 0 (Phi_ai the pair
-  !> potential), joins the sink to which it is most bound.  The sink takes
-  !> its mass and momentum and moves to the common centre of mass; the
-  !> pair's orbital angular momentum mu (x_a - x_i) x (v_a - v_i) is added
-  !> to its spin.  The sink's acceleration becomes the pair's centre-of-mass
-  !> acceleration (M a_i + m a_a) / (M + m): until the next evaluation the
-  !> forces of the last one act on the merged body as on its parts, so the
-  !> total force stays zero and momentum stays conserved exactly.  Those
-  !> forces' torque about the origin on the parts, less that of their sum at
-  !> the centre of mass, (x_i - X) x M a_i + (x_a - X) x m a_a, is kept in
-  !> `torque` and added to the spin with the next half kick, so angular
-  !> momentum is conserved exactly too.  Particles are visited in `order`,
-  !> so the result does not depend on the memory order.  accreted(a) = sink
-  !> number, 0 otherwise.
-  subroutine accrete(opt, n, x, v, acc, mass, frozen, order, sinks, accreted, count)
+  !> potential), joins the sink to which it is most bound (decided on the
+  !> sinks as they are before any accretion).  The sink takes the mass and
+  !> momentum of all that join it and moves to their common centre of mass
+  !> X; the orbital angular momentum of its parts about X,
+  !> sum_parts m (x - X) x (v - V), is added to its spin.  Its acceleration
+  !> becomes the parts' centre-of-mass acceleration: until the next
+  !> evaluation the forces of the last one act on the merged body as on its
+  !> parts, so the total force stays zero and momentum stays conserved
+  !> exactly.  Those forces' torque about X, sum_parts (x - X) x m a, is kept
+  !> in `torque` and added to the spin with the next half kick, so angular
+  !> momentum is conserved exactly too.
+  !>
+  !> The sums over the accreted particles are exact (sph_exact_sum), so the
+  !> result does not depend on the order of the particles or on how they are
+  !> shared between MPI processes: accretion_targets chooses and sums the
+  !> first moments, accretion_spin the moments about the new centres, and
+  !> merge_accreted updates the sinks (the caller adds the sums over the
+  !> processes in between).  accreted(a) = sink number, 0 otherwise.
+  subroutine accretion_targets(opt, n, x, v, acc, mass, frozen, sinks, accreted, count, first)
     type(sph_options_t), intent(in) :: opt
     integer, intent(in) :: n
     real(dp), intent(in) :: x(:, :), v(:, :), acc(:, :), mass(:)
-    integer, intent(in) :: frozen(:), order(:)
-    type(sink_state_t), intent(inout) :: sinks
+    integer, intent(in) :: frozen(:)
+    type(sink_state_t), intent(in) :: sinks
     integer, intent(out) :: accreted(:)
     integer, intent(out) :: count
-    real(dp) :: d(3), dv(3), r, e, best, radial, pair_phi, m_total, mu, l(3)
-    real(dp) :: centre(3), arm_sink(3), arm_gas(3), force_sink(3), force_gas(3)
-    integer :: k, a, i, target, nd
+    !> Per sink: sum m, sum m x (3), sum m v (3), sum m a (3) of what joins it.
+    type(exact_sum_t), intent(out) :: first(10, sinks%n)
+    real(dp) :: d(3), dv(3), r, e, best, radial, pair_phi
+    integer :: a, i, target, nd, k
     nd = opt%ndim
     accreted(1:n) = 0
     count = 0
     if (sinks%n == 0) return
-    ! Which sink takes each particle depends on the sinks at the start only.
-    !$omp parallel do schedule(static) private(a, i, d, dv, r, e, best, target, radial, pair_phi)
-    do k = 1, n
-      a = order(k)
+    !$omp parallel do schedule(static) private(i, d, dv, r, e, best, target, radial, pair_phi)
+    do a = 1, n
       if (frozen(a) /= 0) cycle
       best = 0.0_dp
       target = 0
@@ -349,42 +356,104 @@ contains
       accreted(a) = target
     end do
     !$omp end parallel do
-    ! Merge in the order of the sums (serial: each sink changes in turn).
-    do k = 1, n
-      a = order(k)
+    do a = 1, n
       i = accreted(a)
       if (i == 0) cycle
       count = count + 1
+      call exact_add(first(1, i), mass(a))
+      do k = 1, nd
+        call exact_add(first(1 + k, i), mass(a)*x(k, a))
+        call exact_add(first(4 + k, i), mass(a)*v(k, a))
+        call exact_add(first(7 + k, i), mass(a)*acc(k, a))
+      end do
+    end do
+  end subroutine accretion_targets
+
+  !> The centre of mass X, its velocity V and acceleration of each sink with
+  !> what joins it (from the summed first moments), and per sink the sums
+  !> over the accreted particles of m (x - X) x (v - V) and (x - X) x m a.
+  subroutine accretion_spin(opt, n, x, v, acc, mass, sinks, accreted, first, centre, second)
+    type(sph_options_t), intent(in) :: opt
+    integer, intent(in) :: n
+    real(dp), intent(in) :: x(:, :), v(:, :), acc(:, :), mass(:)
+    type(sink_state_t), intent(in) :: sinks
+    integer, intent(in) :: accreted(:)
+    type(exact_sum_t), intent(in) :: first(10, sinks%n)
+    !> Per sink: new mass, X (3), V (3), acceleration (3) (mass 0: nothing joins it).
+    real(dp), intent(out) :: centre(10, sinks%n)
+    type(exact_sum_t), intent(out) :: second(6, sinks%n)
+    real(dp) :: joined, d(3), dv(3), force(3), sums(10)
+    integer :: a, i, nd, k
+    nd = opt%ndim
+    do i = 1, sinks%n
+      centre(:, i) = 0.0_dp
+      joined = exact_value(first(1, i))
+      if (joined == 0.0_dp) cycle
+      do k = 1, 10
+        sums(k) = exact_value(first(k, i))
+      end do
+      centre(1, i) = sinks%mass(i) + joined
+      centre(2:1 + nd, i) = (sinks%mass(i)*sinks%x(1:nd, i) + sums(2:1 + nd))/centre(1, i)
+      centre(5:4 + nd, i) = (sinks%mass(i)*sinks%v(1:nd, i) + sums(5:4 + nd))/centre(1, i)
+      centre(8:7 + nd, i) = (sinks%mass(i)*sinks%acc(1:nd, i) + sums(8:7 + nd))/centre(1, i)
+    end do
+    do a = 1, n
+      i = accreted(a)
+      if (i == 0) cycle
       d = 0.0_dp
       dv = 0.0_dp
-      d(1:nd) = x(1:nd, a) - sinks%x(1:nd, i)
-      dv(1:nd) = v(1:nd, a) - sinks%v(1:nd, i)
-      m_total = sinks%mass(i) + mass(a)
-      mu = sinks%mass(i)*mass(a)/m_total
-      l = cross(d, dv)
-      sinks%spin(:, i) = sinks%spin(:, i) + mu*l
-      centre = 0.0_dp
-      arm_sink = 0.0_dp
-      arm_gas = 0.0_dp
-      force_sink = 0.0_dp
-      force_gas = 0.0_dp
-      centre(1:nd) = (sinks%mass(i)*sinks%x(1:nd, i) + mass(a)*x(1:nd, a))/m_total
-      arm_sink(1:nd) = sinks%x(1:nd, i) - centre(1:nd)
-      arm_gas(1:nd) = x(1:nd, a) - centre(1:nd)
-      force_sink(1:nd) = sinks%mass(i)*sinks%acc(1:nd, i)
-      force_gas(1:nd) = mass(a)*acc(1:nd, a)
-      sinks%torque(:, i) = sinks%torque(:, i) + cross(arm_sink, force_sink) &
-                           + cross(arm_gas, force_gas)
-      sinks%x(1:nd, i) = (sinks%mass(i)*sinks%x(1:nd, i) + mass(a)*x(1:nd, a))/m_total
-      sinks%v(1:nd, i) = (sinks%mass(i)*sinks%v(1:nd, i) + mass(a)*v(1:nd, a))/m_total
-      sinks%acc(1:nd, i) = (sinks%mass(i)*sinks%acc(1:nd, i) + mass(a)*acc(1:nd, a))/m_total
-      sinks%mass(i) = m_total
+      force = 0.0_dp
+      d(1:nd) = x(1:nd, a) - centre(2:1 + nd, i)
+      dv(1:nd) = v(1:nd, a) - centre(5:4 + nd, i)
+      force(1:nd) = mass(a)*acc(1:nd, a)
+      call add_cross(second(1:3, i), mass(a), d, dv)
+      call add_cross(second(4:6, i), 1.0_dp, d, force)
     end do
-  end subroutine accrete
+  end subroutine accretion_spin
 
-  pure function cross(a, b) result(c)
-    real(dp), intent(in) :: a(3), b(3)
-    real(dp) :: c(3)
-    c = [a(2)*b(3) - a(3)*b(2), a(3)*b(1) - a(1)*b(3), a(1)*b(2) - a(2)*b(1)]
-  end function cross
+  !> The sinks that took particles: mass, position, velocity and acceleration
+  !> of the merged body, its parts' orbital angular momentum added to the
+  !> spin and their forces' couple to the torque (sums over all processes).
+  subroutine merge_accreted(opt, sinks, centre, second)
+    type(sph_options_t), intent(in) :: opt
+    type(sink_state_t), intent(inout) :: sinks
+    real(dp), intent(in) :: centre(10, sinks%n)
+    type(exact_sum_t), intent(in) :: second(6, sinks%n)
+    type(exact_sum_t) :: own(6)
+    real(dp) :: d(3), dv(3), force(3)
+    integer :: i, nd, k
+    nd = opt%ndim
+    do i = 1, sinks%n
+      if (centre(1, i) == 0.0_dp) cycle
+      own = second(:, i)
+      d = 0.0_dp
+      dv = 0.0_dp
+      force = 0.0_dp
+      d(1:nd) = sinks%x(1:nd, i) - centre(2:1 + nd, i)
+      dv(1:nd) = sinks%v(1:nd, i) - centre(5:4 + nd, i)
+      force(1:nd) = sinks%mass(i)*sinks%acc(1:nd, i)
+      call add_cross(own(1:3), sinks%mass(i), d, dv)
+      call add_cross(own(4:6), 1.0_dp, d, force)
+      do k = 1, 3
+        sinks%spin(k, i) = sinks%spin(k, i) + exact_value(own(k))
+        sinks%torque(k, i) = sinks%torque(k, i) + exact_value(own(3 + k))
+      end do
+      sinks%mass(i) = centre(1, i)
+      sinks%x(1:nd, i) = centre(2:1 + nd, i)
+      sinks%v(1:nd, i) = centre(5:4 + nd, i)
+      sinks%acc(1:nd, i) = centre(8:7 + nd, i)
+    end do
+  end subroutine merge_accreted
+
+  !> total(1:3) += the components of m (a x b), each product exactly.
+  subroutine add_cross(total, m, a, b)
+    type(exact_sum_t), intent(inout) :: total(3)
+    real(dp), intent(in) :: m, a(3), b(3)
+    call exact_add(total(1), m*(a(2)*b(3)))
+    call exact_add(total(1), -m*(a(3)*b(2)))
+    call exact_add(total(2), m*(a(3)*b(1)))
+    call exact_add(total(2), -m*(a(1)*b(3)))
+    call exact_add(total(3), m*(a(1)*b(2)))
+    call exact_add(total(3), -m*(a(2)*b(1)))
+  end subroutine add_cross
 end module sph_point_masses

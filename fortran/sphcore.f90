@@ -925,7 +925,6 @@ program sphcore
 
   dom%ndim = nd
   distributed = dom%ranks > 1
-  if (distributed) call refuse_unsupported()
 
   nthreads = 1
   !$ nthreads = omp_get_max_threads()
@@ -1079,7 +1078,7 @@ program sphcore
       time = time + dt
       steps = steps + 1
       if (time > target - 1.0e-12_dp*py_max(target, 1.0_dp)) time = target
-      if (ns > 0 .and. n > 0) call accrete_particles()
+      if (ns > 0 .and. (n > 0 .or. distributed)) call accrete_particles()
       if (par%accretion_radius > 0.0_dp) call absorb_particles()
       dt_next = py_min(py_min(info%dt_courant, info%dt_force), info%dt_gravity)
 
@@ -1193,17 +1192,6 @@ contains
     call gather_state(dom, snap, whole)
     if (dom%rank == 0) view => whole
   end subroutine gathered_view
-
-  !> What the distributed core does not do yet: say so instead of running.
-  subroutine refuse_unsupported()
-    character(len=:), allocatable :: what
-    ! Each item with a leading ', ' (the first one's dropped below).
-    what = ''
-    if (ns > 0) what = what//', sinks (PartType5)'
-    if (len(what) > 0) call die(EXIT_USAGE, trim(param_file)//': '//what(3:)// &
-                                ': not supported with more than one MPI rank yet')
-  end subroutine refuse_unsupported
-
   !> The core's initial evaluation or its step of length dt on this rank's
   !> particles and their halo, redone from a copy with a thicker halo when
   !> the ranks find it was too thin; then the halo is dropped and the time-
@@ -1394,19 +1382,32 @@ contains
   !> sinks take the particles' mass, momentum and angular momentum, and the
   !> accreted particles leave every per-particle array (the others keep
   !> their order).
+  !> Distributed, every rank holds all the sinks and the same accretion sums
+  !> (over all ranks' particles) merge them the same way everywhere.
   subroutine accrete_particles()
     integer, allocatable :: joined(:), keep(:)
     integer :: count, a
     allocate (joined(n))
-    call driver_accrete(nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%frozen, ns, &
-                        snap%sink_x, snap%sink_v, snap%sink_acc, snap%sink_spin, snap%sink_torque, &
-                        snap%sink_mass, snap%sink_radius, snap%sink_softening, joined, count, status, message)
+    if (distributed) then
+      call driver_accrete(nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%frozen, ns, &
+                          snap%sink_x, snap%sink_v, snap%sink_acc, snap%sink_spin, &
+                          snap%sink_torque, snap%sink_mass, snap%sink_radius, &
+                          snap%sink_softening, joined, count, status, message, exchanger=dom)
+    else
+      call driver_accrete(nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%frozen, ns, &
+                          snap%sink_x, snap%sink_v, snap%sink_acc, snap%sink_spin, &
+                          snap%sink_torque, snap%sink_mass, snap%sink_radius, &
+                          snap%sink_softening, joined, count, status, message)
+    end if
     if (status /= SPH_OK) call die(EXIT_RUN_FAILED, 'accretion at t = '//real_text(time)// &
                                    ': '//message)
-    if (count == 0) return
-    accreted_total = accreted_total + count
     keep = pack([(a, a=1, n)], joined == 0)
-    call keep_particles(keep)
+    if (count > 0) call keep_particles(keep)
+    if (distributed) then
+      dom%owned = n
+      count = global_sum_int(dom, count)
+    end if
+    accreted_total = accreted_total + count
   end subroutine accrete_particles
 
   !> The GR accretion boundary after a step (as Simulation._absorb does):
@@ -1448,8 +1449,8 @@ contains
         call exact_add(gone(k), terms(k))
       end do
     end do
+    if (distributed) call dom%sum_over_processes(gone)
     do k = 1, 8
-      if (distributed) call dom%sum_over_processes(gone(k))
       absorbed(k) = absorbed(k) + exact_value(gone(k))
     end do
     accreted_total = accreted_total + removed

@@ -330,7 +330,7 @@ contains
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     class(halo_exchanger_t), intent(inout), optional :: exchanger
-    type(exact_sum_t) :: released
+    type(exact_sum_t) :: released(1)
     integer :: a
     logical :: entropy
 
@@ -358,7 +358,7 @@ contains
           if (s%frozen(a) == 0) energy(a) = work%entropy(a)
         end do
       else if (keep_entropy) then
-        call energy_at_entropy(opt, s, momentum, energy, released, status, message)
+        call energy_at_entropy(opt, s, momentum, energy, released(1), status, message)
         if (present(exchanger)) call exchanger%agree(status, message)
         if (status /= SPH_OK) return
       end if
@@ -368,13 +368,13 @@ contains
     if (status /= SPH_OK) return
     if (entropy) then
       do a = 1, s%n - s%halo
-        call exact_add(released, s%mass(a)*(work%eps_half(a) - energy(a)))
+        call exact_add(released(1), s%mass(a)*(work%eps_half(a) - energy(a)))
       end do
     end if
     ! An exact sum: the same bits for any number of threads or processes.
     if (present(exchanger) .and. (entropy .or. keep_entropy)) &
       call exchanger%sum_over_processes(released)
-    energy_released = exact_value(released)
+    energy_released = exact_value(released(1))
     call sr_timestep(opt, s, momentum, energy, info%dt_courant, info%dt_force)
   end subroutine sr_rates
 

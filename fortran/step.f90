@@ -20,7 +20,8 @@ module sph_step
   use sph_gravity_tree, only: gravity_tree_t, gravity_settings_t, gravity_stats_t, &
                               compute_gravity
   use sph_point_masses, only: sink_state_t, has_point_masses, point_mass_gravity, &
-                              point_mass_time_step, accrete
+                              sink_gravity, point_mass_time_step, accretion_targets, &
+                              accretion_spin, merge_accreted
   use sph_exact_sum, only: exact_sum_t, exact_add, exact_merge, exact_value
   use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
   implicit none
@@ -107,7 +108,7 @@ module sph_step
     !> The self-gravity sources of every process's first `count` particles
     !> into `sources`, in an order that does not depend on the processes.
     procedure(gather_hook), deferred :: gather_sources
-    !> An exact sum over all processes (each passes its part, all get the whole).
+    !> Exact sums over all processes (each passes its parts, all get the wholes).
     procedure(sum_hook), deferred :: sum_over_processes
   end type halo_exchanger_t
 
@@ -151,10 +152,10 @@ module sph_step
       integer, intent(out) :: status
       character(len=*), intent(out) :: message
     end subroutine gather_hook
-    subroutine sum_hook(self, total)
+    subroutine sum_hook(self, totals)
       import :: halo_exchanger_t, exact_sum_t
       class(halo_exchanger_t), intent(inout) :: self
-      type(exact_sum_t), intent(inout) :: total
+      type(exact_sum_t), intent(inout) :: totals(:)
     end subroutine sum_hook
   end interface
 
@@ -251,7 +252,7 @@ contains
       info%h_iterations = 0
       info%dt_courant = huge(1.0_dp)
       info%dt_force = huge(1.0_dp)
-      call add_gravity(opt, s, sinks, [integer ::], info, status, message)
+      call add_gravity(opt, s, sinks, info, status, message)
       info%dt_gravity = gravity_time_step(opt, s, sinks)
       return
     end if
@@ -259,6 +260,15 @@ contains
     active = s%n - s%halo
     call whole_set_frame()
     if (status /= SPH_OK) return
+    if (frame%count == 0) then
+      ! Distributed point masses without gas: every process moves the same sinks.
+      info%h_iterations = 0
+      info%dt_courant = huge(1.0_dp)
+      info%dt_force = huge(1.0_dp)
+      call add_gravity(opt, s, sinks, info, status, message, exchanger)
+      info%dt_gravity = gravity_time_step(opt, s, sinks)
+      return
+    end if
     ! Cells of cell_fraction of the density search radius of the smallest h:
     ! a query visits about (2 R h / cell + 1)^(D-1) rows of cells.
     ! Up to the halo exchange a failure ends this block, so that with an
@@ -321,9 +331,10 @@ contains
       end if
     end if
     ! Gravity's sums span the processes: all of them must get there.
-    if (present(exchanger) .and. gravity_spans_processes(opt)) call exchanger%agree(status, message)
+    if (present(exchanger) .and. gravity_spans_processes(opt, sinks)) &
+      call exchanger%agree(status, message)
     if (status /= SPH_OK) return
-    call add_gravity(opt, s, sinks, work%grid%members, info, status, message, exchanger)
+    call add_gravity(opt, s, sinks, info, status, message, exchanger)
     if (status /= SPH_OK) return
     if (any(opt%gravity /= 0.0_dp)) then
       !$omp parallel do schedule(static)
@@ -409,16 +420,16 @@ contains
   !> order in memory, the threads or, with `exchanger`, the processes; with
   !> it the tree is that of the whole set (halo_exchanger_t%gather_sources)
   !> and this process's particles take their field from it.
-  subroutine add_gravity(opt, s, sinks, order, info, status, message, exchanger)
+  subroutine add_gravity(opt, s, sinks, info, status, message, exchanger)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
     type(sink_state_t), intent(inout) :: sinks
-    integer, intent(in) :: order(:)
     type(step_info_t), intent(inout) :: info
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     class(halo_exchanger_t), intent(inout), optional :: exchanger
-    type(exact_sum_t) :: energy
+    !> The potential energy (1), then the gas's pull on each sink (4 per sink).
+    type(exact_sum_t), allocatable :: sums(:)
     real(dp) :: sink_energy
     integer :: a, active
 
@@ -428,6 +439,7 @@ contains
     info%potential_energy = 0.0_dp
     s%potential(1:s%n) = 0.0_dp
     sink_energy = 0.0_dp
+    allocate (sums(1 + 4*sinks%n))
     if (opt%self_gravity /= SELF_GRAVITY_NONE) then
       if (opt%softening == SOFTENING_KERNEL) then
         call self_gravity(s%h)
@@ -439,11 +451,12 @@ contains
       if (status /= SPH_OK) return
     end if
     if (has_point_masses(opt, sinks)) &
-      call point_mass_gravity(opt, s%n, active, s%x, s%mass, s%frozen, order, s%acc, &
-                              s%potential, sinks, energy, sink_energy)
-    if (present(exchanger) .and. gravity_spans_processes(opt)) &
-      call exchanger%sum_over_processes(energy)
-    info%potential_energy = exact_value(energy) + sink_energy
+      call point_mass_gravity(opt, s%n, active, s%x, s%mass, s%frozen, s%acc, s%potential, &
+                              sinks, sums(1), sums(2:))
+    if (present(exchanger) .and. gravity_spans_processes(opt, sinks)) &
+      call exchanger%sum_over_processes(sums)
+    if (sinks%n > 0) call sink_gravity(opt, sinks, sums(2:), sink_energy)
+    info%potential_energy = exact_value(sums(1)) + sink_energy
 
   contains
 
@@ -491,25 +504,28 @@ contains
       end do
       !$omp end do
       !$omp critical (self_gravity_energy)
-      call exact_merge(energy, thread_energy)
+      call exact_merge(sums(1), thread_energy)
       !$omp end critical (self_gravity_energy)
       !$omp end parallel
     end subroutine self_gravity
   end subroutine add_gravity
 
   !> Whether a derivative evaluation sums gravity over all processes (the
-  !> tree of the whole set, the potential energy): the same on every one.
-  pure logical function gravity_spans_processes(opt)
+  !> tree of the whole set, the potential energy, the gas's pull on the
+  !> sinks): the same on every one (each holds all the sinks).
+  pure logical function gravity_spans_processes(opt, sinks)
     type(sph_options_t), intent(in) :: opt
+    type(sink_state_t), intent(in) :: sinks
     gravity_spans_processes = opt%self_gravity /= SELF_GRAVITY_NONE .or. &
-                              opt%external_potential /= POTENTIAL_NONE
+                              has_point_masses(opt, sinks)
   end function gravity_spans_processes
 
-  !> Accretion onto the sinks (sph_point_masses) of the state the last
-  !> evaluation saw, the particles visited in its grid's cell order (by
-  !> position, so the merges do not depend on the order in memory).
+  !> Accretion onto the sinks (sph_point_masses) after a step: the sums
+  !> over the accreted particles are exact, and with `exchanger` taken over
+  !> all processes (each holds all the sinks and passes its own particles),
+  !> so every process merges the same sinks.
   subroutine accrete_gas(opt, n, x, v, acc, mass, frozen, sinks, accreted, count, status, &
-                         message)
+                         message, exchanger)
     type(sph_options_t), intent(in) :: opt
     integer, intent(in) :: n
     real(dp), intent(in) :: x(:, :), v(:, :), acc(:, :), mass(:)
@@ -518,20 +534,20 @@ contains
     integer, intent(out) :: accreted(:), count
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
+    type(exact_sum_t), allocatable :: first(:), second(:)
+    real(dp), allocatable :: centre(:, :)
     status = SPH_OK
     message = ''
     count = 0
     accreted(1:n) = 0
-    if (n == 0) return
-    if (.not. allocated(work%grid%members)) then
-      call set_error(status, message, SPH_ERR_STATE, 'accrete: no step has been taken yet')
-      return
-    else if (size(work%grid%members) < n .or. size(work%u_half) /= n) then
-      call set_error(status, message, SPH_ERR_STATE, 'accrete: the particles changed '// &
-                     'since the last step (accrete right after a step)')
-      return
-    end if
-    call accrete(opt, n, x, v, acc, mass, frozen, work%grid%members, sinks, accreted, count)
+    if (sinks%n == 0) return
+    allocate (first(10*sinks%n), second(6*sinks%n), centre(10, sinks%n))
+    call accretion_targets(opt, n, x, v, acc, mass, frozen, sinks, accreted, count, first)
+    if (present(exchanger)) call exchanger%sum_over_processes(first)
+    call accretion_spin(opt, n, x, v, acc, mass, sinks, accreted, first, centre, second)
+    if (present(exchanger)) call exchanger%sum_over_processes(second)
+    call merge_accreted(opt, sinks, centre, second)
   end subroutine accrete_gas
 
   !> The time-step limits of gravity: the free-fall criterion

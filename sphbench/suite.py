@@ -74,8 +74,7 @@ def work_units(tier: str = "quick", threads: int | None = None, cases=None,
     catalogue, of which the quick tier leaves out the nightly-only cases.
     For a code run by an adapter (``code_paths``: its executable, by code
     name), the (case, dim) pairs the adapter cannot run are left out.
-    ``ranks``: sphcore's runs go over this many MPI ranks (and leave out
-    what it does not distribute yet)."""
+    ``ranks``: sphcore's runs go over this many MPI ranks."""
     if tier not in TIERS:
         raise ValueError(f"unknown tier {tier!r}; known: {', '.join(TIERS)}")
     cases = catalogue() if cases is None else cases
@@ -90,11 +89,7 @@ def work_units(tier: str = "quick", threads: int | None = None, cases=None,
             module = adapter(code)
             path = code_paths.get(code)
 
-            unit_ranks = ranks if code == "sphcore" else None
-
-            def supported(case, dim, module=module, unit_ranks=unit_ranks):
-                if unit_ranks:
-                    return module.unsupported(case, dim, unit_ranks) is None
+            def supported(case, dim, module=module):
                 return module.unsupported(case, dim) is None
         units += [WorkUnit(case.name, str(case.path), dim, tier, threads, code, path,
                            ranks if code == "sphcore" else None)

@@ -8,8 +8,9 @@ are identical for 1 to 4 ranks (oversubscribed on this machine's 2 cores)
 and any number of threads, Newtonian and relativistic alike.  Self-gravity
 takes the tree of the whole set on every rank (each rank evaluates its own
 particles) and sums the potential energy exactly; the totals of what the GR
-accretion radius removes are exact sums over the ranks too.  What the
-distributed core does not do yet (sinks) is refused with a message naming it.
+accretion radius removes are exact sums over the ranks too.  Every rank
+holds all the sinks; the gas's pull on them and the sums over what they
+accrete are exact sums over the ranks, so every rank moves them the same.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import pytest
 
 from sphbench.cases import catalogue, load_case
 from sphbench.cli import main as sphbench_main
-from sphbench.codes.sphcore import mpirun_command, mpirun_environment, not_distributed
+from sphbench.codes.sphcore import mpirun_command, mpirun_environment
 from test_sphcore import SPHCORE, TIMEOUT, write_namelist
 from test_sphcore_production import sod
 
@@ -41,11 +42,12 @@ pytestmark = [
 #: boundaries, frozen particles, uniform gravity, a point explosion,
 #: self-gravity (with kernel softening), self-gravity in an external
 #: potential, special relativity in 1D and 2D, and general relativity (the
-#: metric of a moving frame; Bondi accretion through the accretion radius).
+#: metric of a moving frame).  Sinks with gas and accretion have their own
+#: test below; the accretion radius (Bondi) and point masses alone are in
+#: the nightly tier (14 s and 21 s on three layouts).
 QUICK = {("sod", 1), ("sod", 3), ("wall_shock", 3), ("sedov", 2), ("kh_triggered", 2),
          ("rayleigh_taylor", 2), ("evrard", 3), ("polytrope", 3), ("tidal_disruption", 3),
-         ("sr_shock_tube_1", 1), ("sr_square", 2), ("sr_shock_tube_moving", 1),
-         ("bondi_entropy", 3)}
+         ("sr_shock_tube_1", 1), ("sr_square", 2), ("sr_shock_tube_moving", 1)}
 #: (ranks, threads per rank) against one process on one thread: the default
 #: run's, and the nightly tier's (up to 8 ranks, and 2 threads per rank).
 QUICK_LAYOUTS = ((2, 1), (3, 1), (4, 1))
@@ -62,11 +64,13 @@ def run_ranks(param_file: Path, ranks: int | None, threads: int = 1) -> subproce
 
 
 def final_state(path: Path) -> dict:
-    """The particle fields in ParticleID order, and the restart record."""
+    """The particle fields in ParticleID order, the sinks' and the restart record."""
     with h5py.File(path, "r") as f:
         group = f["PartType0"]
         order = np.argsort(group["ParticleIDs"][...], kind="stable")
         state = {name: group[name][...][order] for name in group}
+        if "PartType5" in f:
+            state.update({f"PartType5/{k}": v[...] for k, v in f["PartType5"].items()})
         state.update({f"RestartData/{k}": v for k, v in f["RestartData"].attrs.items()})
         state["Header/Time"] = f["Header"].attrs["Time"]
     return state
@@ -124,15 +128,6 @@ def _catalogue():
 def test_catalogue_case_is_the_same_bits_on_any_number_of_ranks(tmp_path, name, dim, layouts):
     """Every field of every snapshot (one each other step and the final one)
     and the log of conserved totals, against one process on one thread."""
-    refused = not_distributed(load_case(name), dim)
-    if refused:
-        # Refused up front on every rank, once, naming what is not distributed yet.
-        result = run_ranks(case_params(tmp_path, name, dim), 2)
-        assert result.returncode == 2, result.stderr
-        assert f"{refused}" in result.stderr and "not supported with more than one MPI rank" \
-            in result.stderr, result.stderr
-        assert result.stderr.count("sphcore: error:") == 1, result.stderr
-        return
     fraction = 0.05
     while True:
         param_file = case_params(tmp_path, name, dim, fraction)
@@ -257,15 +252,23 @@ def test_failing_particle_on_one_rank_ends_every_rank(tmp_path):
         assert not (tmp_path / "final.hdf5").exists()
 
 
-@pytest.mark.parametrize("name, dim, refused", [
-    ("kepler_binary", 3, "sinks (PartType5)"),
-])
-def test_unsupported_physics_is_refused_by_name(tmp_path, name, dim, refused):
-    param_file = case_params(tmp_path, name, dim)
-    result = run_ranks(param_file, 2)
-    assert result.returncode == 2
-    assert f"{refused}: not supported with more than one MPI rank" in result.stderr
-    assert result.stderr.count("sphcore: error:") == 1
+def test_sinks_with_gas_and_accretion_are_the_same_bits_on_any_number_of_ranks(tmp_path):
+    """A rotating cloud with self-gravity falling onto two sinks that accrete,
+    in an external point mass (tests/test_sphcore_gravity.py): gas, sinks
+    (PartType5) and the log on 2 and 3 ranks are one process's, and the
+    sinks did accrete."""
+    from test_sphcore_gravity import _cloud_and_sinks, _write
+    particles, sinks, options = _cloud_and_sinks(n=400, seed=6)
+    param_file = _write(tmp_path, particles, sinks, options, 0.1, log_every=1,
+                        log_file="log.csv")
+    expected = final_state(_run(param_file, None, 1))
+    expected_log = (tmp_path / "log.csv").read_text()
+    accreted = int(expected_log.strip().splitlines()[-1].split(",")[-1])
+    assert accreted >= 10 and len(expected["Masses"]) == particles.n - accreted
+    for ranks, threads in ((2, 1), (3, 1), (2, 2)):
+        label = f"sinks on {ranks} ranks x {threads} threads"
+        assert_identical(final_state(_run(param_file, ranks, threads)), expected, label)
+        assert (tmp_path / "log.csv").read_text() == expected_log, label
 
 
 def test_best_scheme_is_the_same_bits_on_three_ranks(tmp_path):
@@ -299,14 +302,15 @@ def test_run_command_with_ranks_scores_the_same_run(tmp_path):
     assert "2 ranks: halo per rank per step" in (tmp_path / "sphcore" / "sphcore.log").read_text()
 
 
-def test_suite_units_with_ranks_leave_out_what_is_not_distributed():
+def test_suite_units_with_ranks_cover_what_sphcore_runs():
+    """sphcore distributes everything it runs: --ranks leaves no case out."""
     from sphbench.suite import work_units
     units = work_units("nightly", codes=["sphcore"], ranks=3)
     names = {(unit.case, unit.dim) for unit in units}
     assert all(unit.ranks == 3 for unit in units)
-    assert ("sod", 3) in names and ("polytrope", 3) in names and ("sr_square", 2) in names
-    assert ("kepler_binary", 3) not in names and ("bondi", 3) in names
-    assert all(not_distributed(load_case(case), dim) is None for case, dim in names)
+    alone = {(unit.case, unit.dim) for unit in work_units("nightly", codes=["sphcore"])}
+    assert names == alone
+    assert {("sod", 3), ("polytrope", 3), ("tidal_disruption", 3), ("sr_square", 2)} <= names
 
 
 def test_balancing_changes_no_bit(tmp_path):

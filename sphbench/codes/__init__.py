@@ -59,7 +59,7 @@ def run_with_code(case: Case, dim: int, code: str, resolution: int | None = None
     module = adapter(code)
     if ranks is not None and code != "sphcore":
         raise CodeError(f"--ranks is for sphcore, not {code}")
-    reason = module.unsupported(case, dim, ranks) if ranks else module.unsupported(case, dim)
+    reason = module.unsupported(case, dim)
     if reason:
         raise CodeError(f"{code} cannot run case {case.name!r} in {dim}-D: {reason}")
     program = module.find_executable(executable)

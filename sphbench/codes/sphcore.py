@@ -63,27 +63,12 @@ def mpirun_environment(env: dict) -> dict:
     return dict(env, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 
 
-def unsupported(case: Case, dim: int, ranks: int | None = None) -> str | None:
-    """Why sphcore's run of the case (on ``ranks`` MPI ranks) cannot be
-    scored, or None."""
+def unsupported(case: Case, dim: int) -> str | None:
+    """Why sphcore's run of the case cannot be scored, or None (on any
+    number of MPI ranks: sphcore distributes everything it runs)."""
     if not float(case.parameters["t_end"]) > 0.0:
         return "t_end = 0: it analyses the initial state, there is nothing to run"
-    if ranks is not None and ranks > 1:
-        reason = not_distributed(case, dim)
-        if reason:
-            return f"{reason} is not supported with more than one MPI rank yet"
     return unscorable(case, dim)
-
-
-def not_distributed(case: Case, dim: int) -> str | None:
-    """What of the case sphcore does not run over several ranks yet (it
-    refuses the same at start-up), or None."""
-    from sphbench.problems import family
-
-    options = case.options(case.parameters, dim)
-    if getattr(family(case.family), "POINT_MASSES", False):
-        return "sinks (PartType5)"
-    return None
 
 
 def run(case: Case, dim: int, resolution: int, overrides: dict, work: Path, executable: Path,
