@@ -55,7 +55,7 @@ module sph_sr_step
                             wrap_periodic
   use sph_density, only: compute_density
   use sph_step, only: particle_state_t, step_info_t, halo_exchanger_t, check_state, &
-                      check_time_step, update_switches
+                      check_time_step, update_switches, grid_frame
   use sph_sr_hydro, only: compute_sr_forces
   use sph_sr_primitives, only: sr_conserved, sr_recover, sr_sound_speed, RECOVER_OK, &
                                RECOVER_NOT_FINITE, RECOVER_DENSITY, RECOVER_UNPHYSICAL
@@ -646,7 +646,7 @@ contains
     real(dp) :: support
     real(dp), allocatable :: fields(:, :)
     support = kernel_support(opt%kernel)
-    call whole_set_frame(opt, s, frame, status, message, exchanger)
+    call grid_frame(opt, s, frame, status, message, exchanger)
     if (status /= SPH_OK) return
     call build_grid(work%grid, opt, s%n, s%x, 0.5_dp*support*1.1_dp*frame%h_min, &
                     status, message, frame=frame)
@@ -664,26 +664,6 @@ contains
     call exchanger%exchange_values(opt, s, fields, status, message)
     work%kappa(1:s%n) = fields(1, :)
   end subroutine density_pass
-
-  !> The frame of the grids: from the exchanger, or that of s itself.
-  subroutine whole_set_frame(opt, s, frame, status, message, exchanger)
-    type(sph_options_t), intent(in) :: opt
-    type(particle_state_t), intent(in) :: s
-    type(grid_frame_t), intent(out) :: frame
-    integer, intent(out) :: status
-    character(len=*), intent(out) :: message
-    class(halo_exchanger_t), intent(inout), optional :: exchanger
-    if (present(exchanger)) then
-      call exchanger%frame(opt, s, frame, status, message)
-    else
-      status = SPH_OK
-      message = ''
-      frame%given = .false.
-      frame%count = s%n
-      frame%h_min = minval(s%h(1:s%n))
-      frame%h_max = maxval(s%h(1:s%n))
-    end if
-  end subroutine whole_set_frame
 
   !> gamma, w, P and c of every particle from v, u and N (for the frozen
   !> ones also P, which recovery does not touch).
@@ -745,7 +725,7 @@ contains
       work%signal_speed(1:s%n) = 0.0_dp
     else
       support = kernel_support(opt%kernel)
-      call whole_set_frame(opt, s, frame, status, message, exchanger)
+      call grid_frame(opt, s, frame, status, message, exchanger)
       if (status /= SPH_OK) return
       call build_grid(work%grid, opt, s%n, s%x, 0.5_dp*support*frame%h_min, &
                       status, message, s%h, support, frame=frame)

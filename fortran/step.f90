@@ -180,7 +180,7 @@ module sph_step
   real(dp), parameter :: noise_scale = 0.05_dp
 
   public :: check_state, check_time_step, evaluate_derivatives, advance, timestep, evaluate_part
-  public :: accrete_gas
+  public :: accrete_gas, grid_frame
   public :: update_switches
 
   !> Parts of a derivative evaluation that evaluate_part runs alone (benchmarks).
@@ -258,7 +258,7 @@ contains
     end if
     support = kernel_support(opt%kernel)
     active = s%n - s%halo
-    call whole_set_frame()
+    call grid_frame(opt, s, frame, status, message, exchanger)
     if (status /= SPH_OK) return
     if (frame%count == 0) then
       ! Distributed point masses without gas: every process moves the same sinks.
@@ -317,7 +317,7 @@ contains
     if (status /= SPH_OK) return
 
     ! Rebuild with the converged h for the pair search of the force loop.
-    call whole_set_frame()
+    call grid_frame(opt, s, frame, status, message, exchanger)
     if (status /= SPH_OK) return
     call build_grid(work%grid, opt, s%n, s%x, cell_fraction*support*frame%h_min, &
                     status, message, s%h, support, frame=frame)
@@ -347,19 +347,6 @@ contains
     info%dt_gravity = gravity_time_step(opt, s, sinks)
 
   contains
-
-    !> The frame of the grids: from the exchanger, or that of s itself.
-    subroutine whole_set_frame()
-      if (present(exchanger)) then
-        call exchanger%frame(opt, s, frame, status, message)
-      else
-        status = SPH_OK
-        frame%given = .false.
-        frame%count = s%n
-        frame%h_min = minval(s%h(1:s%n))
-        frame%h_max = maxval(s%h(1:s%n))
-      end if
-    end subroutine whole_set_frame
 
     !> kappa, C and the velocity gradient (where kept per particle) travel
     !> together with the fields of s.
@@ -509,6 +496,27 @@ contains
       !$omp end parallel
     end subroutine self_gravity
   end subroutine add_gravity
+
+  !> The frame of the neighbour grids: the whole set's from the exchanger,
+  !> or that of s itself (its count and h range; bounds from its particles).
+  subroutine grid_frame(opt, s, frame, status, message, exchanger)
+    type(sph_options_t), intent(in) :: opt
+    type(particle_state_t), intent(in) :: s
+    type(grid_frame_t), intent(out) :: frame
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    class(halo_exchanger_t), intent(inout), optional :: exchanger
+    if (present(exchanger)) then
+      call exchanger%frame(opt, s, frame, status, message)
+    else
+      status = SPH_OK
+      message = ''
+      frame%given = .false.
+      frame%count = s%n
+      frame%h_min = minval(s%h(1:s%n))
+      frame%h_max = maxval(s%h(1:s%n))
+    end if
+  end subroutine grid_frame
 
   !> Whether a derivative evaluation sums gravity over all processes (the
   !> tree of the whole set, the potential energy, the gas's pull on the
