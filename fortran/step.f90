@@ -106,7 +106,8 @@ module sph_step
     !> Whether `flag` holds on any process (every process gets the answer).
     procedure(any_hook), deferred :: any_process
     !> The self-gravity sources of every process's first `count` particles
-    !> into `sources`, in an order that does not depend on the processes.
+    !> into `sources`, in an order that does not depend on the processes;
+    !> every process returns the status they agreed on.
     procedure(gather_hook), deferred :: gather_sources
     !> Exact sums over all processes (each passes its parts, all get the wholes).
     procedure(sum_hook), deferred :: sum_over_processes
@@ -457,9 +458,9 @@ contains
       settings = gravity_settings_t(kernel=opt%kernel, constant=opt%gravitational_constant, &
                                     opening_angle=opt%opening_angle)
       if (present(exchanger)) then
+        ! Every process returns the status they agreed on.
         call exchanger%gather_sources(active, s%x, s%mass, softening, work%zeta, status, &
                                       message)
-        call exchanger%agree(status, message)
         if (status /= SPH_OK) return
         associate (whole => exchanger%sources)
           ! The same data on every process: the same outcome everywhere.
