@@ -48,6 +48,14 @@ module sph_config
   !> (measured: an n = 1 polytrope's central density 0.75 -> 3.2 in 10
   !> dynamical times with price2008, stable with this one).
   integer, parameter, public :: COND_SIGNAL_VELOCITY = 3
+  !> Ours: max(-v_ab . e_ab, 0) + |P_a - P_b| / (rho_ab c_ab), the approach
+  !> speed of compressing pairs plus the linear pressure signal.  On at shocks
+  !> and where pressures are out of balance (a blast's hot spot, the start-up
+  !> of a shock tube's contact), off at contacts in pressure equilibrium and
+  !> in expansions, where |v_ab . e_ab| conducts and smears a rarefaction fan;
+  !> linear in the pressure difference, so a small blip drives little heat
+  !> flow (Price's sqrt does: its gain diverges as P_a - P_b -> 0).
+  integer, parameter, public :: COND_SIGNAL_APPROACH_LINEAR = 4
 
   !> Gradient estimate in the equations of motion and dissipation terms.
   integer, parameter, public :: GRADIENT_KERNEL = 1  !< kernel gradients with grad-h factors
@@ -223,7 +231,7 @@ contains
       call bad_real('alpha_u', opt%alpha_u)
     else if (opt%cond_switch < COND_SWITCH_NONE .or. opt%cond_switch > COND_SWITCH_PRICE) then
       call set_error(status, message, SPH_ERR_INPUT, 'unknown conductivity switch id')
-    else if (opt%cond_signal < COND_SIGNAL_PRICE .or. opt%cond_signal > COND_SIGNAL_VELOCITY) then
+    else if (opt%cond_signal < COND_SIGNAL_PRICE .or. opt%cond_signal > COND_SIGNAL_APPROACH_LINEAR) then
       call set_error(status, message, SPH_ERR_INPUT, 'unknown conductivity signal speed id')
     else if (.not. (positive(opt%courant) .and. opt%courant <= 1.0_dp)) then
       call bad_real('courant', opt%courant)
@@ -268,7 +276,7 @@ contains
     else if (opt%physics /= PHYSICS_NEWTONIAN .and. &
              opt%cond_signal /= COND_SIGNAL_PRICE) then
       call set_error(status, message, SPH_ERR_INPUT, &
-                     'cond_signal = linear or velocity needs physics = newtonian')
+                     'cond_signal = linear, velocity or approach-linear needs physics = newtonian')
     else if (opt%physics /= PHYSICS_NEWTONIAN) then
       call check_relativistic()
     end if

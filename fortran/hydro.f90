@@ -41,7 +41,8 @@ module sph_hydro
   use sph_kinds, only: dp
   use sph_config, only: sph_options_t, FORM_VARIATIONAL, uses_cullen_dehnen, &
                         GRADIENT_MATRIX, RECONSTRUCTION_VAN_LEER, COND_SWITCH_PRICE, &
-                        COND_SIGNAL_PRICE, COND_SIGNAL_LINEAR, COND_SIGNAL_VELOCITY
+                        COND_SIGNAL_PRICE, COND_SIGNAL_LINEAR, COND_SIGNAL_VELOCITY, &
+                        COND_SIGNAL_APPROACH_LINEAR
   use sph_kernels, only: kernel_support, kernel_normalisation, kernel_shape, kernel_shape_many
   use sph_neighbours, only: cell_grid_t, neighbour_list_t, find_neighbours, reserve_list
   implicit none
@@ -480,8 +481,9 @@ contains
 
   !> Signal speed of the conductivity for a pressure difference delta_p and
   !> an approach speed v_ab . e_ab: Price (2008) sqrt(delta_p / rho_ab), ours,
-  !> delta_p / (rho_ab c_ab) (COND_SIGNAL_LINEAR), or |v_ab . e_ab|
-  !> (COND_SIGNAL_VELOCITY; see sph_config).
+  !> delta_p / (rho_ab c_ab) (COND_SIGNAL_LINEAR), |v_ab . e_ab|
+  !> (COND_SIGNAL_VELOCITY) or max(-v_ab . e_ab, 0) plus the linear one
+  !> (COND_SIGNAL_APPROACH_LINEAR; see sph_config).
   pure elemental real(dp) function conduction_signal(delta_p, inv_rho_ab, sound_ab, approach, &
                                                      signal) result(vsig_u)
     real(dp), intent(in) :: delta_p, inv_rho_ab, sound_ab, approach
@@ -491,6 +493,8 @@ contains
       vsig_u = delta_p*inv_rho_ab/max(sound_ab, tiny(1.0_dp))
     case (COND_SIGNAL_VELOCITY)
       vsig_u = abs(approach)
+    case (COND_SIGNAL_APPROACH_LINEAR)
+      vsig_u = max(-approach, 0.0_dp) + delta_p*inv_rho_ab/max(sound_ab, tiny(1.0_dp))
     case default
       vsig_u = sqrt(delta_p*inv_rho_ab)
     end select

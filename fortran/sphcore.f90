@@ -34,7 +34,7 @@ module sphcore_setup
                         AV_SWITCH_MORRIS_MONAGHAN, AV_SWITCH_CULLEN_DEHNEN, AV_SWITCH_ENTROPY, &
                         AV_SWITCH_ENTROPY_NOISE, AV_SWITCH_ROSSWOG2020, COND_SWITCH_NONE, &
                         COND_SWITCH_PRICE, COND_SIGNAL_PRICE, COND_SIGNAL_LINEAR, &
-                        COND_SIGNAL_VELOCITY, &
+                        COND_SIGNAL_VELOCITY, COND_SIGNAL_APPROACH_LINEAR, &
                         BOUNDARY_OPEN, BOUNDARY_PERIODIC, BOUNDARY_MIRROR, &
                         GRADIENT_KERNEL, GRADIENT_MATRIX, VOLUME_MASS, VOLUME_PRESSURE, &
                         RECONSTRUCTION_NONE, RECONSTRUCTION_VAN_LEER, PHYSICS_NEWTONIAN, &
@@ -522,8 +522,9 @@ contains
                                                        'entropy'], &
                 [ENERGY_VARIABLE_ENERGY, ENERGY_VARIABLE_ENTROPY], o%energy_variable)
     call choose('cond_signal', p%cond_signal, [character(len=24) :: 'price2008', 'linear', &
-                                               'velocity'], &
-                [COND_SIGNAL_PRICE, COND_SIGNAL_LINEAR, COND_SIGNAL_VELOCITY], o%cond_signal)
+                                               'velocity', 'approach-linear'], &
+                [COND_SIGNAL_PRICE, COND_SIGNAL_LINEAR, COND_SIGNAL_VELOCITY, &
+                 COND_SIGNAL_APPROACH_LINEAR], o%cond_signal)
     call choose('kernel', p%kernel, [character(len=24) :: 'M4', 'M5', 'M6', 'WendlandC2', &
                                      'WendlandC4', 'WendlandC6'], &
                 [KERNEL_M4, KERNEL_M5, KERNEL_M6, KERNEL_WENDLAND_C2, KERNEL_WENDLAND_C4, &

@@ -44,7 +44,8 @@ FORMULATIONS = {"variational": 1, "vanilla": 2}
 AV_SWITCHES = {"none": 0, "morris-monaghan": 1, "cullen-dehnen": 2, "entropy": 3,
                "entropy-noise": 4, "rosswog2020": 5}
 CONDUCTIVITY_SWITCHES = {"none": 0, "price2008": 1}
-CONDUCTIVITY_SIGNALS = {"price2008": 1, "linear": 2, "velocity": 3}
+CONDUCTIVITY_SIGNALS = {"price2008": 1, "linear": 2, "velocity": 3,
+                        "approach-linear": 4}
 BOUNDARIES = {"open": 0, "periodic": 1, "mirror": 2}
 GRADIENTS = {"kernel": 1, "matrix": 2}
 VOLUMES = {"mass": 1, "pressure": 2}
@@ -156,9 +157,11 @@ class Options:
     cond_signal: str = "price2008"
     """Signal speed of the conductivity: ``price2008`` (sqrt(|P_a - P_b| / rho_ab),
     Price 2008), ``linear`` (|P_a - P_b| / (rho_ab c_ab), ours: a finite gain in
-    pressure equilibrium) or ``velocity`` (|v_ab . e_ab|, Wadsley et al. 2008; as
-    PHANTOM with self-gravity: zero in hydrostatic equilibrium); the last two
-    Newtonian physics only."""
+    pressure equilibrium), ``velocity`` (|v_ab . e_ab|, Wadsley et al. 2008; as
+    PHANTOM with self-gravity: zero in hydrostatic equilibrium) or
+    ``approach-linear`` (max(-v_ab . e_ab, 0) + |P_a - P_b| / (rho_ab c_ab), ours: on
+    at shocks and pressure jumps, off at contacts in pressure equilibrium and in
+    expansions); all but the first Newtonian physics only."""
     self_gravity: str = "none"
     """``none`` or ``tree``: self-gravity by the fast multipole tree of
     ``fortran/gravity_tree.f90`` (3D, open boundaries)."""

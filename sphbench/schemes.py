@@ -25,7 +25,7 @@ from __future__ import annotations
 STANDARD = {
     "kernel": "M4", "eta": 1.2, "gradient": "kernel", "volume": "mass",
     "av_switch": "none", "alpha": 1.0, "alpha_max": 1.0, "beta": 2.0,
-    "cond_switch": "none", "alpha_u": 0.0, "reconstruction": "none",
+    "cond_switch": "none", "alpha_u": 0.0, "cond_signal": "price2008", "reconstruction": "none",
 }
 
 BEST = {
@@ -39,7 +39,8 @@ BEST = {
     # 0.86; 0.25: 8.52e-3, 1.08; 0.5: 8.48e-3, 0.99; 0.75: 9.04e-3, 0.96).
     # With the reconstruction the floor damps particle noise, not smooth flow.
     "av_switch": "cullen-dehnen", "alpha": 1.0, "alpha_min": 0.25, "alpha_max": 1.0,
-    "beta": 2.0, "cond_switch": "price2008", "alpha_u": 1.0, "reconstruction": "van-leer",
+    "beta": 2.0, "cond_switch": "price2008", "alpha_u": 1.0, "cond_signal": "price2008",
+    "reconstruction": "van-leer",
 }
 
 SCHEMES: dict[str, dict] = {
@@ -58,6 +59,10 @@ SCHEMES: dict[str, dict] = {
     # best with the published entropy trigger of Rosswog (2020, ApJ 898, 60)
     # in place of the Cullen & Dehnen switch (av_switch = "rosswog2020").
     "best-rosswog2020": {**BEST, "av_switch": "rosswog2020"},
+    # The shock tubes' kernel and neighbour number: at equal spacing a wider
+    # kernel (best's C6 at eta 2.2 reaches 4.4 spacings) smears every jump.
+    "shock": {**STANDARD, "kernel": "M6", "eta": 1.0, "alpha_u": 0.5,
+              "cond_signal": "approach-linear", "reconstruction": "van-leer"},
 }
 
 

@@ -92,6 +92,7 @@ def _energy_error(dt, steps, **changes):
     {"formulation": "vanilla"},
     {"av_switch": "cullen-dehnen", "cond_switch": "price2008"},
     {"av_switch": "cullen-dehnen", "cond_switch": "price2008", "cond_signal": "linear"},
+    {"cond_signal": "approach-linear", "reconstruction": "van-leer"},
     {"gradient": "matrix"},
     {"volume": "pressure", "volume_exponent": 0.5},
     {"gradient": "matrix", "volume": "pressure", "av_switch": "cullen-dehnen"},

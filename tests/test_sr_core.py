@@ -144,8 +144,9 @@ def test_non_positive_baryon_number_and_density_are_input_errors():
     ({"gamma": 2.5}, "gamma <= 2"),
     ({"physics": "post-newtonian"}, "unknown physics"),
     ({"sr_dissipation": "chow-monaghan"}, "unknown sr_dissipation 'chow-monaghan'"),
-    ({"cond_signal": "linear"}, "cond_signal = linear or velocity needs physics = newtonian"),
-    ({"cond_signal": "velocity"}, "cond_signal = linear or velocity needs physics = newtonian"),
+    ({"cond_signal": "linear"}, "cond_signal = linear, velocity or approach-linear needs physics = newtonian"),
+    ({"cond_signal": "velocity"}, "cond_signal = linear, velocity or approach-linear needs physics = newtonian"),
+    ({"cond_signal": "approach-linear"}, "cond_signal = linear, velocity or approach-linear needs physics = newtonian"),
 ])
 def test_incompatible_options_are_rejected(change, text):
     with pytest.raises(SphInputError, match=text):

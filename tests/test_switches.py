@@ -50,6 +50,12 @@ def test_best_lincond_is_best_with_the_linear_conductivity_signal():
     assert changed == {"cond_signal": "linear"}
 
 
+def test_shock_is_the_shock_tubes_numerics_with_reconstruction_and_approach_linear():
+    changed = {k: v for k, v in SCHEMES["shock"].items() if SCHEMES["standard"].get(k) != v}
+    assert changed == {"kernel": "M6", "eta": 1.0, "alpha_u": 0.5,
+                       "cond_signal": "approach-linear", "reconstruction": "van-leer"}
+
+
 def test_unknown_switch_name_is_a_clear_error():
     with pytest.raises(SphInputError, match="unknown viscosity switch 'entropic'; known: .*"
                                             "entropy, entropy-noise"):

@@ -24,7 +24,9 @@ def _run(threads, steps=30, **changes):
 @pytest.mark.parametrize("changes", [{}, {"gradient": "matrix", "volume": "pressure"},
                                      {"av_switch": "entropy-noise"},
                                      {"av_switch": "rosswog2020", "alpha_min": 0.1},
-                                     {"gradient": "matrix", "cond_signal": "linear"}])
+                                     {"gradient": "matrix", "cond_signal": "linear"},
+                                     {"cond_signal": "approach-linear",
+                                      "reconstruction": "van-leer"}])
 def test_one_and_two_threads_agree_bit_for_bit(changes):
     try:
         one = _run(1, **changes)
