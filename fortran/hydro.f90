@@ -34,7 +34,9 @@
 !>   Phi_ab = max(0, min(1, 4 A/(1 + A)^2)),  A = r_ab.(grad v)_a.r_ab / r_ab.(grad v)_b.r_ab,
 !> so that the viscosity fades in smooth flow and stays at shocks.  v_a* - v_b*
 !> changes sign under a <-> b and Phi_ab does not (A -> 1/A), so the pair
-!> pressure keeps its symmetry and energy stays conserved.
+!> pressure keeps its symmetry and energy stays conserved.  The approach
+!> speed it gives is clipped to [v_ab.e_ab, 0] for approaching pairs and to
+!> zero for separating ones: it can only weaken the viscosity.
 !>
 !> Every loop is of gather type (particle a only writes its own entries).
 module sph_hydro
@@ -308,6 +310,13 @@ contains
                 limiter = min(1.0_dp, 4.0_dp*ratio_ab/(1.0_dp + ratio_ab)**2)
               end if
               v_visc = vdotr - 0.5_dp*limiter*dot_product(slope_a + slope_b, dx)
+              ! The reconstruction may weaken an approach, never create or
+              ! strengthen one: where the slopes are not the pair's (gas
+              ! leaving a mirror wall, separating from its images) it made
+              ! separating pairs viscous, and q v_ab.e_ab > 0 cools (the 3D
+              ! wall shock's cold trailing edge reached u < 0 in its first
+              ! step).  So q v_ab.e_ab <= 0: the viscosity only heats.
+              v_visc = min(0.0_dp, max(vdotr, v_visc))
             end if
             q_a = 0.0_dp
             q_b = 0.0_dp

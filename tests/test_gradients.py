@@ -8,8 +8,10 @@ exact to round-off, the kernel gradient is not, by many orders of magnitude.
 import numpy as np
 import pytest
 
+from sphbench.cases import load_case
 from sphbench.core import Options, Particles, Simulation, SphInputError, gradient_estimate
 from sphbench.ics.lattice import cell_sides, fill_box
+from sphbench.problems import family
 
 SLOPE = np.array([0.7, -0.3, 0.2])
 LATTICES = [(1, "line", 64), (2, "hexagonal", 40), (2, "cubic", 40), (3, "cubic", 16),
@@ -125,3 +127,25 @@ def test_reconstructed_viscosity_vanishes_in_linear_flow():
     scale = np.max(np.abs(dudt["inviscid"]))
     assert np.max(np.abs(dudt["reconstructed"] - dudt["inviscid"])) < 1e-12 * scale
     assert np.min(dudt["plain"] - dudt["inviscid"]) > 1e-3 * scale
+
+
+
+
+def test_reconstruction_never_makes_a_separating_pair_viscous():
+    """The 3D wall shock at resolution 120 (the shock scheme: viscosity on
+    reconstructed velocities): the gas leaving the mirror wall at x = -0.5
+    separates from its images, and after the first drift the slopes there
+    made some separating pairs viscous by their reconstructed midpoint
+    velocities; q v_ab.e_ab > 0 then cooled the cold edge (u = 1.5e-4) to
+    u < 0 within the first step (2026-12-20).  The reconstruction may only
+    weaken an approach, so the viscosity only heats and the steps go on."""
+    from sphbench.runner import setup_problem
+
+    case = load_case("wall_shock")
+    params = case.with_overrides({})
+    particles, options, _ = setup_problem(family(case.family), params,
+                                          case.options(params, 3), 120)
+    simulation = Simulation(particles, options)
+    for _ in range(5):
+        simulation.step()
+    assert np.min(particles.u) > 0.5 * 1.5e-4
