@@ -135,7 +135,8 @@ VARIANTS = {
     "switches-mirror-1d": dict(
         dim=1, resolution=200, t_end=0.1, wall="mirror",
         options=dict(formulation="vanilla", kernel="WendlandC4", av_switch="cullen-dehnen",
-                     cond_switch="price2008", alpha=0.7, alpha_min=0.05, courant=0.2)),
+                     cond_switch="price2008", alpha=0.7, alpha_min=0.05, courant=0.2,
+                     reconstruction="none")),
     "morris-monaghan-1d": dict(
         dim=1, resolution=200, t_end=0.1,
         options=dict(kernel="M5", av_switch="morris-monaghan", alpha_min=0.2, av_decay=0.2,

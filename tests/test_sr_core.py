@@ -304,10 +304,12 @@ def test_cullen_dehnen_and_price_switches_steer_the_relativistic_dissipation():
 
 def _scaled_sod(scale, physics="newtonian", resolution=320):
     """The catalogue's Sod with pressures scaled by scale^2 (velocities ~ scale,
-    u ~ scale^2) and time by 1/scale: the same flow in Newtonian physics."""
+    u ~ scale^2) and time by 1/scale: the same flow in Newtonian physics.  With
+    the textbook dissipation the relativistic core has (no reconstruction,
+    Price's conductivity at alpha_u = 1), not the case's shock scheme."""
     case = load_case("sod")
     params = dict(case.parameters, left=[1.0, 0.0, scale**2], right=[0.125, 0.0, 0.1 * scale**2],
-                  t_end=0.2 / scale)
+                  t_end=0.2 / scale, reconstruction="none", cond_signal="price2008", alpha_u=1.0)
     options = case.options(params, 1).with_(physics=physics)
     particles, options = shock_tube.setup(params, options, resolution)
     return particles, options, params

@@ -203,13 +203,16 @@ def test_rosswog2020_trigger_marks_the_sod_shock_and_nothing_else():
     """1D Sod at t = 0.2 with best's options, av_switch = "rosswog2020" and
     alpha_min = 0: measured largest alpha 1.000, on a particle 0.38 smoothing
     lengths ahead of the exact shock position; alpha = 0 exactly in the gas
-    more than 0.05 ahead of it.  Bounds: >= 0.9, within 3 h, < 1e-12 ahead."""
+    more than 0.06 ahead of it.  Bounds: >= 0.9, within 3 h, < 1e-12 ahead.
+    (Until the reconstructed viscosity stopped acting on separating pairs,
+    2026-12-20, alpha was 0 from 0.05 ahead; now the particle 0.053 ahead,
+    3.9 h, has alpha 1.3e-3 and the next, 0.059 ahead, 0.)"""
     p, x_shock = _sod_alpha("rosswog2020")
     gas = p.frozen == 0
     peak = np.argmax(np.where(gas, p.alpha, -1.0))
     assert p.alpha[peak] >= 0.9
     assert abs(p.x[peak, 0] - x_shock) < 3 * p.h[peak]
-    ahead = gas & (p.x[:, 0] > x_shock + 0.05)
+    ahead = gas & (p.x[:, 0] > x_shock + 0.06)
     assert ahead.any() and p.alpha[ahead].max() < 1e-12
 
 
