@@ -498,12 +498,11 @@ contains
     real(dp), intent(in) :: delta_p, inv_rho_ab, sound_ab, approach
     integer, intent(in) :: signal
     select case (signal)
-    case (COND_SIGNAL_LINEAR)
+    case (COND_SIGNAL_LINEAR, COND_SIGNAL_APPROACH_LINEAR)
       vsig_u = delta_p*inv_rho_ab/max(sound_ab, tiny(1.0_dp))
+      if (signal == COND_SIGNAL_APPROACH_LINEAR) vsig_u = vsig_u + max(-approach, 0.0_dp)
     case (COND_SIGNAL_VELOCITY)
       vsig_u = abs(approach)
-    case (COND_SIGNAL_APPROACH_LINEAR)
-      vsig_u = max(-approach, 0.0_dp) + delta_p*inv_rho_ab/max(sound_ab, tiny(1.0_dp))
     case default
       vsig_u = sqrt(delta_p*inv_rho_ab)
     end select
