@@ -40,7 +40,11 @@ def sod_tube(n_target: int, kernel: str) -> tuple[Particles, Options]:
     particles: its cross-section holds a fixed number of particles, so the
     particle number grows with the resolution along the tube."""
     case = load_case("sod")
-    params = case.with_overrides(KERNELS[kernel])
+    # The textbook dissipation the README's timings were measured with, not
+    # the case's shock scheme (whose reconstruction takes the general force
+    # loop: 1.2-1.8 times the step time on the shock cases).
+    params = case.with_overrides({**KERNELS[kernel], "reconstruction": "none",
+                                  "cond_signal": "price2008", "alpha_u": 1.0})
     options = case.options(params, 3)
     probe = 100
     particles, _ = shock_tube.setup(params, options, probe)
