@@ -109,6 +109,9 @@ class Case:
     tier: str = "quick"
     """The first tier that runs the case: "quick" (every tier) or "nightly"
     (a long run, e.g. 1000 orbits, which the quick tier and CI leave out)."""
+    file_parameters: dict = field(default_factory=dict)
+    """The parameters as the case file gives them, before the scheme it names
+    is resolved: a scheme's options can depend on the dimension."""
 
     def default_resolution(self, dim: int) -> int:
         return int(self._dim(dim)["resolution"])
@@ -136,16 +139,25 @@ class Case:
             raise CaseError(f"case {self.name!r} has no {dim}-D setup; it has: {known}")
         return self.dims[dim]
 
-    def with_overrides(self, overrides: dict) -> dict:
+    def with_overrides(self, overrides: dict, dim: int | None = None) -> dict:
         """The case parameters with ``overrides`` applied; unknown keys are errors.
 
         A ``scheme`` among the overrides first sets its options (see
-        sphbench.schemes); the other overrides are applied after it."""
-        params = dict(self.parameters)
+        sphbench.schemes); the other overrides are applied after it.  With
+        ``dim``, the schemes (the case file's and the overrides') give their
+        options for that dimension."""
+        if dim is None:
+            params = dict(self.parameters)
+        else:
+            params = self._applied(dict(family(self.family).DEFAULTS),
+                                   self.file_parameters, dim)
+        return self._applied(params, overrides, dim)
+
+    def _applied(self, params: dict, overrides: dict, dim: int | None) -> dict:
         allowed = set(family(self.family).DEFAULTS) | _OPTION_NAMES | {"scheme"}
         if "scheme" in overrides:
             try:
-                params.update(scheme_options(overrides["scheme"]))
+                params.update(scheme_options(overrides["scheme"], dim))
             except ValueError as error:
                 raise CaseError(f"case {self.name!r}: {error}") from None
         module = family(self.family)
@@ -212,7 +224,7 @@ def load_case(name_or_path: str | os.PathLike) -> Case:
         raise CaseError(f"{path}: tier must be one of {', '.join(CASE_TIERS)}, got {tier!r}")
     case = Case(name=str(data["name"]), family=str(data["family"]),
                 description=str(data.get("description", "")), parameters=parameters,
-                path=path, tier=tier)
+                path=path, tier=tier, file_parameters=dict(data["parameters"]))
     case.parameters = case.with_overrides(data["parameters"])
     dims = {}
     for key, entry in data["dim"].items():

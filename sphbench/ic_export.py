@@ -52,7 +52,7 @@ def set_up(case: Case | str, dim: int | None = None, resolution: int | None = No
         case = load_case(case)
     dim = min(case.dims) if dim is None else int(dim)
     resolution = case.default_resolution(dim) if resolution is None else int(resolution)
-    params = case.with_overrides(overrides or {})
+    params = case.with_overrides(overrides or {}, dim)
     options = case.options(params, dim)
     particles, options, sinks = setup_problem(family(case.family), params, options, resolution)
     return InitialConditions(case, dim, resolution, params, particles, options, sinks)

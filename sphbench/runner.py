@@ -121,7 +121,7 @@ def run_case(case: Case, dim: int, resolution: int | None = None, threads: int |
     """Set up, evolve to t_end, analyse and gate one case; returns the result.
 
     ``progress(fraction)`` is called after every step with sim.time / t_end."""
-    params = case.with_overrides(overrides or {})
+    params = case.with_overrides(overrides or {}, dim)
     resolution = case.default_resolution(dim) if resolution is None else int(resolution)
     module = family(case.family)
     options = case.options(params, dim)

@@ -60,15 +60,34 @@ SCHEMES: dict[str, dict] = {
     # in place of the Cullen & Dehnen switch (av_switch = "rosswog2020").
     "best-rosswog2020": {**BEST, "av_switch": "rosswog2020"},
     # The shock tubes' kernel and neighbour number: at equal spacing a wider
-    # kernel (best's C6 at eta 2.2 reaches 4.4 spacings) smears every jump.
+    # kernel (best's C6 at eta 2.2 reaches 4.4 spacings) smears every jump;
+    # in 1D, eta = 0.85 (DIMENSION_OPTIONS).
     "shock": {**STANDARD, "kernel": "M6", "eta": 1.0, "alpha_u": 0.5,
               "cond_signal": "approach-linear", "reconstruction": "van-leer"},
 }
 
 
-def scheme_options(name: str) -> dict:
-    """The option values of scheme ``name``; an unknown name is a ValueError."""
+#: Per dimension, the options where a scheme's choice depends on the dimension
+#: (over its entry in SCHEMES).  The shock scheme's neighbour number in 1D: M6
+#: at eta = 0.85 (5.1 neighbours in its support) has lower L1 errors of rho, v
+#: and P than at eta = 1.0 on every 1D shock tube of the catalogue at every
+#: resolution, by 2-53 %, mostly 15-25 % (Sod L1(rho) at 1280: 1.70e-3 against
+#: 2.00e-3; `sphbench converge sod --dim 1`), and on the 1D sine advection
+#: (1.17e-4 against 1.93e-4 at 128); in 2D the 2D Sod tube's
+#: velocity error grows already at eta = 0.9 (1.93e-2 against 1.29e-2), and in
+#: 3D at 0.9 its density error (9.1e-3 against 8.8e-3 at resolution 70).
+DIMENSION_OPTIONS: dict[str, dict[int, dict]] = {
+    "shock": {1: {"eta": 0.85}},
+}
+
+
+def scheme_options(name: str, dim: int | None = None) -> dict:
+    """The option values of scheme ``name`` (in ``dim`` dimensions, where they
+    depend on it); an unknown name is a ValueError."""
     try:
-        return dict(SCHEMES[name])
+        options = dict(SCHEMES[name])
     except (KeyError, TypeError):
         raise ValueError(f"unknown scheme {name!r}; known: {', '.join(SCHEMES)}") from None
+    if dim is not None:
+        options.update(DIMENSION_OPTIONS.get(name, {}).get(dim, {}))
+    return options

@@ -210,7 +210,7 @@ def score(case: Case, snapshot: str | os.PathLike, dim: int, resolution: int | N
     without the run (steps 0, no wall time); with ``keep_state`` also the
     snapshot's state under "simulation", as ``run_case`` returns its run."""
     overrides = overrides or {}
-    params = case.with_overrides(overrides)
+    params = case.with_overrides(overrides, dim)
     module = family(case.family)
     reason = unscorable(case, dim)
     if reason:

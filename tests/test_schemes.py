@@ -7,7 +7,8 @@ import pytest
 from sphbench import scheme_matrix
 from sphbench.cases import CaseError, load_case
 from sphbench.cli import main
-from sphbench.schemes import SCHEMES, scheme_options
+from sphbench.ic_export import set_up
+from sphbench.schemes import DIMENSION_OPTIONS, SCHEMES, scheme_options
 
 
 def test_every_scheme_gives_valid_core_options():
@@ -33,6 +34,35 @@ def test_explicit_parameters_win_over_the_scheme():
     assert params["kernel"] == "WendlandC6" and params["eta"] == 1.8
     # The case's physics stays.
     assert params["gamma"] == case.parameters["gamma"]
+
+
+def test_a_scheme_can_choose_its_options_per_dimension(tmp_path):
+    case = load_case("sod")                       # scheme = "shock": eta 0.85 in 1D only
+    assert [case.with_overrides({}, dim)["eta"] for dim in (1, 2, 3)] == [0.85, 1.0, 1.0]
+    assert case.parameters["eta"] == 1.0          # without a dimension: the scheme's entry
+    # An explicit value wins in every dimension; another scheme brings its own.
+    assert case.with_overrides({"eta": 1.1}, 1)["eta"] == 1.1
+    assert case.with_overrides({"scheme": "best"}, 1)["eta"] == 2.2
+    assert case.with_overrides({"scheme": "shock"}, 1)["eta"] == 0.85
+    # So does a key the case file sets after its scheme.
+    path = tmp_path / "sod_eta.toml"
+    path.write_text(case.path.read_text().replace('scheme = "shock"',
+                                                  'scheme = "shock"\neta = 0.95'))
+    assert load_case(path).with_overrides({}, 1)["eta"] == 0.95
+    # What runs (and what sphcore's namelist gets) is the dimension's value.
+    assert set_up("sod", dim=1, resolution=64).options.eta == 0.85
+    assert set_up("sod", dim=2, resolution=20).options.eta == 1.0
+
+
+def test_dimension_options_name_known_schemes_and_options():
+    options = load_case("gresho").options({}, 2)
+    for name, by_dim in DIMENSION_OPTIONS.items():
+        assert name in SCHEMES
+        for dim, values in by_dim.items():
+            assert dim in (1, 2, 3)
+            for key, value in values.items():
+                assert key in SCHEMES[name], (name, key)
+                assert type(getattr(options, key)) is type(value), (name, key)
 
 
 def test_unknown_scheme_is_a_case_error():
