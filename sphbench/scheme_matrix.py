@@ -107,7 +107,8 @@ def _expected_parameters(name: str, dim: int, scheme: str, resolution: int) -> d
     """The parameters the run would record now, as they come back from JSON."""
     from sphbench.runner import recorded_parameters
     case = load_case(name)
-    record = recorded_parameters(case, case.with_overrides({"scheme": scheme}, dim), dim, resolution)
+    params = case.with_overrides({"scheme": scheme}, dim)
+    record = recorded_parameters(case, params, dim, resolution)
     return json.loads(json.dumps(record, default=str))
 
 
