@@ -61,23 +61,27 @@ SCHEMES: dict[str, dict] = {
     "best-rosswog2020": {**BEST, "av_switch": "rosswog2020"},
     # The shock tubes' kernel and neighbour number: at equal spacing a wider
     # kernel (best's C6 at eta 2.2 reaches 4.4 spacings) smears every jump;
-    # in 1D, eta = 0.85 (DIMENSION_OPTIONS).
+    # in 1D the cubic spline at eta = 1.0 (DIMENSION_OPTIONS).
     "shock": {**STANDARD, "kernel": "M6", "eta": 1.0, "alpha_u": 0.5,
               "cond_signal": "approach-linear", "reconstruction": "van-leer"},
 }
 
 
 #: Per dimension, the options where a scheme's choice depends on the dimension
-#: (over its entry in SCHEMES).  The shock scheme's neighbour number in 1D: M6
-#: at eta = 0.85 (5.1 neighbours in its support) has lower L1 errors of rho, v
-#: and P than at eta = 1.0 on every 1D shock tube of the catalogue at every
-#: resolution, by 2-53 %, mostly 15-25 % (Sod L1(rho) at 1280: 1.70e-3 against
-#: 2.00e-3; `sphbench converge sod --dim 1`), and on the 1D sine advection
-#: (1.17e-4 against 1.93e-4 at 128); in 2D the 2D Sod tube's
-#: velocity error grows already at eta = 0.9 (1.93e-2 against 1.29e-2), and in
-#: 3D at 0.9 its density error (9.1e-3 against 8.8e-3 at resolution 70).
+#: (over its entry in SCHEMES).  The shock scheme's kernel in 1D: the cubic
+#: spline M4 at eta = 1.0, whose support reaches 2 spacings (M6's 3).  At h
+#: equal to the spacing a B-spline's lattice sum is a partition of unity, so a
+#: uniform 1D state's summed density is exact; M6 at eta = 0.85, the other way
+#: to narrow the kernel, loses that (the lattice's density error 8.07e-5:
+#: `sphbench run lattice_density --dim 1 --set kernel=M6 --set eta=0.85`),
+#: which is the 1D sine advection's error floor (L1 8.1e-5 at 256 and at 512;
+#: M4 at 1.0: 1.7e-5 and 4.2e-6).  M4 at
+#: 1.0 lowers the L1 errors of every 1D shock tube of the catalogue (Sod at
+#: 1280: 1.65e-3 against M6's 2.00e-3; `sphbench converge CASE --dim 1`).  In
+#: 2D and 3D a narrower kernel loses: M6 at eta = 0.9 makes the 2D Sod tube's
+#: L1(v) 1.93e-2 (against 1.29e-2) and the 3D tube's L1(rho) 9.1e-3 (8.8e-3).
 DIMENSION_OPTIONS: dict[str, dict[int, dict]] = {
-    "shock": {1: {"eta": 0.85}},
+    "shock": {1: {"kernel": "M4"}},
 }
 
 

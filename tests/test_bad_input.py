@@ -193,14 +193,13 @@ def test_bad_case_selection_exits_2(args, message):
 
 
 def test_run_that_would_take_too_many_steps_is_refused():
-    """gamma = 2^63 makes the sound speed 1e9 and the step 2.1e-12 (the 1D
-    shock scheme's h at eta 0.85): 1e11 steps to t_end, which the fuzz test
-    once waited on (issue 21)."""
+    """gamma = 2^63 makes the sound speed 1e9 and the step 2.5e-12: 8e10 steps
+    to t_end, which the fuzz test once waited on (issue 21)."""
     start = time.monotonic()
     result = _cli("run", "sod", "--dim", "1", "--resolution", "40",
                   "--set", "gamma=9223372036854775808")
     assert result.returncode == 1, result.stderr
-    assert re.search(r"the time step collapsed to 2\.1e-12: about 9\.\d+e\+10 steps to "
+    assert re.search(r"the time step collapsed to 2\.47e-12: about 8\.\de\+10 steps to "
                      r"reach t = 0\.2, more than max_steps = 10000000", result.stderr), \
         result.stderr
     assert time.monotonic() - start < 60

@@ -37,21 +37,21 @@ def test_explicit_parameters_win_over_the_scheme():
 
 
 def test_a_scheme_can_choose_its_options_per_dimension(tmp_path):
-    case = load_case("sod")                       # scheme = "shock": eta 0.85 in 1D only
-    assert [case.with_overrides({}, dim)["eta"] for dim in (1, 2, 3)] == [0.85, 1.0, 1.0]
-    assert case.parameters["eta"] == 1.0          # without a dimension: the scheme's entry
+    case = load_case("sod")                       # scheme = "shock": M4 in 1D only
+    assert [case.with_overrides({}, dim)["kernel"] for dim in (1, 2, 3)] == ["M4", "M6", "M6"]
+    assert case.parameters["kernel"] == "M6"      # without a dimension: the scheme's entry
     # An explicit value wins in every dimension; another scheme brings its own.
-    assert case.with_overrides({"eta": 1.1}, 1)["eta"] == 1.1
-    assert case.with_overrides({"scheme": "best"}, 1)["eta"] == 2.2
-    assert case.with_overrides({"scheme": "shock"}, 1)["eta"] == 0.85
+    assert case.with_overrides({"kernel": "M5"}, 1)["kernel"] == "M5"
+    assert case.with_overrides({"scheme": "best"}, 1)["kernel"] == "WendlandC6"
+    assert case.with_overrides({"scheme": "shock"}, 1)["kernel"] == "M4"
     # So does a key the case file sets after its scheme.
-    path = tmp_path / "sod_eta.toml"
+    path = tmp_path / "sod_kernel.toml"
     path.write_text(case.path.read_text().replace('scheme = "shock"',
-                                                  'scheme = "shock"\neta = 0.95'))
-    assert load_case(path).with_overrides({}, 1)["eta"] == 0.95
+                                                  'scheme = "shock"\nkernel = "M5"'))
+    assert load_case(path).with_overrides({}, 1)["kernel"] == "M5"
     # What runs (and what sphcore's namelist gets) is the dimension's value.
-    assert set_up("sod", dim=1, resolution=64).options.eta == 0.85
-    assert set_up("sod", dim=2, resolution=20).options.eta == 1.0
+    assert set_up("sod", dim=1, resolution=64).options.kernel == "M4"
+    assert set_up("sod", dim=2, resolution=20).options.kernel == "M6"
 
 
 def test_dimension_options_name_known_schemes_and_options():
