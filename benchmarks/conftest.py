@@ -36,8 +36,8 @@ def pytest_terminal_summary(terminalreporter):
     test_bench_mpi.summary(write, _RESULTS)
     test_bench_gr.summary(write, _RESULTS)
     test_bench_contention.summary(write, _RESULTS)
-    if not parts and not any(r.get("kind") in ("threads", "size", "process-ceiling")
-                             for r in _RESULTS):
+    if not parts and not any(r.get("kind") in ("threads", "size", "process-ceiling",
+                                               "shock-scheme") for r in _RESULTS):
         return
     write("")
     write("sphbench core throughput (median of the rounds; one run, side by side)")
@@ -71,7 +71,8 @@ def pytest_terminal_summary(terminalreporter):
               "process-ceiling": "2 processes / 1 (ceiling)",
               "threads-over-ceiling": "2 threads / ceiling",
               "memory-order": "shuffled / built order",
-              "memory-reordered": "reordered / built order"}
+              "memory-reordered": "reordered / built order",
+              "shock-scheme": "shock scheme / textbook"}
     paired = [r for r in _RESULTS if r.get("kind") in (*labels, "size")]
     if paired:
         write("")

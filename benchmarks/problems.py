@@ -35,16 +35,17 @@ def uniform_box(n_target: int, kernel: str) -> tuple[Particles, Options]:
     return particles, options
 
 
-def sod_tube(n_target: int, kernel: str) -> tuple[Particles, Options]:
+def sod_tube(n_target: int, kernel: str, shock_scheme: bool = False) -> tuple[Particles, Options]:
     """The catalogue's 3D Sod tube (sod.toml) with about n_target gas
     particles: its cross-section holds a fixed number of particles, so the
-    particle number grows with the resolution along the tube."""
+    particle number grows with the resolution along the tube.  The textbook
+    dissipation the README's timings were measured with, or with
+    ``shock_scheme`` the case's own (reconstructed viscosity, approach-linear
+    conductivity at alpha_u = 0.5), at the kernel's settings."""
     case = load_case("sod")
-    # The textbook dissipation the README's timings were measured with, not
-    # the case's shock scheme (whose reconstruction takes the general force
-    # loop: 1.2-1.8 times the step time on the shock cases).
-    params = case.with_overrides({**KERNELS[kernel], "reconstruction": "none",
-                                  "cond_signal": "price2008", "alpha_u": 1.0})
+    numerics = ({} if shock_scheme else
+                {"reconstruction": "none", "cond_signal": "price2008", "alpha_u": 1.0})
+    params = case.with_overrides({**KERNELS[kernel], **numerics}, 3)
     options = case.options(params, 3)
     probe = 100
     particles, _ = shock_tube.setup(params, options, probe)
@@ -75,6 +76,8 @@ def gravity_sphere(n_target: int, kernel: str) -> tuple[Particles, Options]:
 
 
 def initial_conditions(problem: str, n_target: int, kernel: str) -> tuple[Particles, Options]:
+    if problem == "sod-shock":
+        return sod_tube(n_target, kernel, shock_scheme=True)
     return {"box": uniform_box, "sod": sod_tube,
             "sphere": gravity_sphere}[problem](n_target, kernel)
 

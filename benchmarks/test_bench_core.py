@@ -38,6 +38,10 @@ particle arrays' own order costs (the core reads neighbours from
 cell-ordered copies but each particle's own data in place), and what
 reordering wins back.
 
+``test_shock_scheme_cost`` (``-k shock_scheme``) steps the 3D Sod tube with
+the case's own numerics (the shock scheme) and with the textbook dissipation
+in turn, and prints the first over the second.
+
 ``test_python_overhead`` measures the share of a step spent outside the
 Fortran (the wall time of ``Simulation.step`` against the time measured
 inside the core for the same call).
@@ -301,6 +305,29 @@ def test_memory_order(benchmark, paired_configuration, problem, size, kernel, be
                _ratio_record("memory-reordered", reordered_ratios, **fields)]
     benchmark.extra_info.update({r["kind"]: r["ratio"] for r in records})
     bench_results.extend(records)
+
+
+@pytest.mark.parametrize("size", [10_000, 100_000], ids=["1e4", "1e5"])
+def test_shock_scheme_cost(benchmark, size, bench_results):
+    """Step time of the 3D Sod tube with the case's own numerics (the shock
+    scheme: the viscosity on reconstructed velocities, approach-linear
+    conductivity) over that with the textbook dissipation, M6 on 2 threads,
+    the two stepped in turn in each round (``-k shock_scheme``)."""
+    textbook = build("sod", size, "M6")
+    shock = build("sod-shock", size, "M6")
+    ratios = []
+
+    def paired_round():
+        order = [textbook, shock] if len(ratios) % 2 == 0 else [shock, textbook]
+        seconds = {id(s): _timed_step(s, 2) for s in order}
+        ratios.append(seconds[id(shock)] / seconds[id(textbook)])
+
+    benchmark.pedantic(paired_round, rounds=PAIRED_ROUNDS.get(size, 3), iterations=1,
+                       warmup_rounds=0)
+    record = _ratio_record("shock-scheme", ratios, problem="sod", size=size, kernel="M6",
+                           n_gas=gas_count(textbook))
+    benchmark.extra_info.update(record)
+    bench_results.append(record)
 
 
 def test_size_scaling(benchmark, size_configuration, problem, kernel, threads, bench_results):

@@ -88,7 +88,11 @@ contains
     !> copies owned by another process) are neighbours and keep their values.
     integer, intent(in), optional :: active
 
-    integer :: slot, b, i, moved
+    integer :: slot, b, i, j, moved
+    !> The velocity gradients in cell order too, as 3 x 3 tensors, for the
+    !> reconstruction's pass over each list: like `packed`, a particle's
+    !> neighbours are then close in memory whatever the particles' order.
+    real(dp), allocatable :: packed_gradient(:, :)
 
     ! Allocated once for the largest N seen (never inside the loops).
     if (allocated(packed)) then
@@ -117,6 +121,22 @@ contains
       packed(P_SIGNED_MASS, slot) = sign(1.0_dp, divv(b))*mass(b)
     end do
     !$omp end parallel do
+    if (opt%reconstruction == RECONSTRUCTION_VAN_LEER) then
+      allocate (packed_gradient(9, max(n, 1)))
+      !$omp parallel do schedule(static) private(b, i, j)
+      do slot = 1, n
+        b = grid%members(slot)
+        packed_gradient(:, slot) = 0.0_dp
+        do j = 1, opt%ndim
+          do i = 1, opt%ndim
+            packed_gradient(i + 3*(j - 1), slot) = velocity_gradient(i + opt%ndim*(j - 1), b)
+          end do
+        end do
+      end do
+      !$omp end parallel do
+    else
+      allocate (packed_gradient(1, 1))
+    end if
 
     moved = n
     if (present(active)) moved = active
@@ -156,8 +176,8 @@ contains
       real(dp) :: grad_a, grad_b, term_a, term_b, q_a, q_b, du_a, vsig_max
       real(dp) :: rho_ab, h_ab, mu, pi_ab, grad_mean, vsig_u, lap_u, ratio, alpha_ab
       real(dp) :: c_a(3, 3), c_b(3, 3), g_a(3), g_b(3), separation(3), w_a, w_b, du_cond
-      real(dp) :: dvdx_a(3, 3), dvdx_b(3, 3), slope_a(3), slope_b(3), along_a, along_b
-      real(dp) :: ratio_ab, limiter, v_visc, inv_ha_dim, inv_ha_grad, inv_r, inv_rho_ab
+      real(dp) :: dvdx_a(3, 3), dvdx_b(3, 3)
+      real(dp) :: v_visc, inv_ha_dim, inv_ha_grad, inv_r, inv_rho_ab
       real(dp) :: grad_h_factor_a
       integer :: k, b, sb, i, ndim
       logical :: variational, need_ratio, use_matrix, reconstruct, need_laplacian
@@ -172,8 +192,6 @@ contains
       need_laplacian = opt%cond_switch == COND_SWITCH_PRICE
       dvdx_a = 0.0_dp
       dvdx_b = 0.0_dp
-      slope_a = 0.0_dp
-      slope_b = 0.0_dp
       if (reconstruct) &
         dvdx_a(1:ndim, 1:ndim) = reshape(velocity_gradient(1:ndim*ndim, a), [ndim, ndim])
       c_a = 0.0_dp
@@ -217,11 +235,16 @@ contains
         ratio = sign(1.0_dp, divv(a))*mass(a)*wa
       end if
 
-      if (variational .and. .not. (use_matrix .or. reconstruct)) then
+      if (variational .and. .not. use_matrix) then
         ! The terms of the general loop below for kernel gradients, as passes
         ! over the list without branches, which the compiler vectorises
         ! (gathering from `packed`); the sums then run in list order, so the
         ! results are the same bits as the general loop's.
+        ! The reconstructed approach speeds first; the pair terms read them.
+        if (reconstruct) &
+          call reconstructed_approaches(list%count, list%slot, list%flip, list%r, &
+                                        list%dx(:, 1), list%dx(:, 2), list%dx(:, 3), packed, &
+                                        packed_gradient, va, dvdx_a, list%pair_terms(:, 10))
         select case (ndim)   ! list%q = power(1/h_b, D + 1)
         case (1)
           do k = 1, list%count
@@ -242,6 +265,7 @@ contains
                                         sigma*inv_ha_grad, sigma, grad_h_factor_a, opt%beta, &
                                         rho(a), pressure(a), sound_speed(a), alpha(a), &
                                         alpha_u(a), omega(a), u(a), opt%cond_signal, &
+                                        reconstruct, list%pair_terms(:, 10), &
                                         list%pair_terms(:, 1), &
                                         list%pair_terms(:, 2), list%pair_terms(:, 3), &
                                         list%pair_terms(:, 4), list%pair_terms(:, 5), &
@@ -299,24 +323,7 @@ contains
             v_visc = vdotr
             if (reconstruct) then
               dvdx_b = image_tensor(ndim, velocity_gradient(:, b), list%flip(k))
-              ! list%dx = r_a - r_b
-              slope_a(1:ndim) = matmul(dvdx_a(1:ndim, 1:ndim), list%dx(k, 1:ndim))
-              slope_b(1:ndim) = matmul(dvdx_b(1:ndim, 1:ndim), list%dx(k, 1:ndim))
-              along_a = dot_product(slope_a(1:ndim), list%dx(k, 1:ndim))
-              along_b = dot_product(slope_b(1:ndim), list%dx(k, 1:ndim))
-              limiter = 0.0_dp
-              if (along_a*along_b > 0.0_dp) then
-                ratio_ab = along_a/along_b
-                limiter = min(1.0_dp, 4.0_dp*ratio_ab/(1.0_dp + ratio_ab)**2)
-              end if
-              v_visc = vdotr - 0.5_dp*limiter*dot_product(slope_a + slope_b, dx)
-              ! The reconstruction may weaken an approach, never create or
-              ! strengthen one: where the slopes are not the pair's (gas
-              ! leaving a mirror wall, separating from its images) it made
-              ! separating pairs viscous, and q v_ab.e_ab > 0 cools (the 3D
-              ! wall shock's cold trailing edge reached u < 0 in its first
-              ! step).  So q v_ab.e_ab <= 0: the viscosity only heats.
-              v_visc = min(0.0_dp, max(vdotr, v_visc))
+              v_visc = reconstructed_approach(ndim, dvdx_a, dvdx_b, list%dx(k, :), vdotr, dx)
             end if
             q_a = 0.0_dp
             q_b = 0.0_dp
@@ -415,7 +422,9 @@ contains
   !> by term, with the same operations in the same order, so the same bits.
   !> Branch-free, over explicit-shape arrays and with one array per output
   !> (no run-time alias checks), so that the compiler vectorises it.
-  !> inv_h_b_power holds (1/h_b)^(D+1).  Outputs per pair k:
+  !> inv_h_b_power holds (1/h_b)^(D+1).  With `reconstructed`, the viscosity
+  !> sees viscous_approach(k) (reconstructed_approach) in place of v_ab.e_ab.
+  !> Outputs per pair k:
   !>   force_x, force_y, force_z: X_b (term_a grad_a + term_b grad_b) e_ab (subtracted from acc_a),
   !>   heating: X_b term_a grad_a v_ab.e_ab, conduction: Price (2008) heating,
   !>   laplacian: the Brookshaw (1985) term, signal: the pair's signal speed.
@@ -423,7 +432,7 @@ contains
                                              inv_h_b_power, neighbour, va, grad_a_factor, &
                                              sigma, grad_h_factor_a, beta, rho_a, pressure_a, &
                                              sound_a, alpha_a, alpha_u_a, omega_a, u_a, &
-                                             cond_signal, &
+                                             cond_signal, reconstructed, viscous_approach, &
                                              force_x, force_y, force_z, heating, conduction, &
                                              laplacian, signal, grad_mean, approach)
     integer, intent(in) :: count
@@ -433,10 +442,12 @@ contains
     real(dp), intent(in) :: grad_a_factor, sigma, grad_h_factor_a, beta, rho_a, pressure_a
     real(dp), intent(in) :: sound_a, alpha_a, alpha_u_a, omega_a, u_a
     integer, intent(in) :: cond_signal     !< opt%cond_signal
+    logical, intent(in) :: reconstructed
+    real(dp), intent(in) :: viscous_approach(*)
     real(dp), intent(out) :: force_x(*), force_y(*), force_z(*), heating(*), conduction(*)
     real(dp), intent(out) :: laplacian(*), signal(*)
     real(dp), intent(out) :: grad_mean(*), approach(*)   !< scratch between the passes
-    real(dp) :: inv_r, e1, e2, e3, vb1, vb2, vb3, vdotr, grad_a, grad_b, q_a, q_b
+    real(dp) :: inv_r, e1, e2, e3, vb1, vb2, vb3, vdotr, v_visc, grad_a, grad_b, q_a, q_b
     real(dp) :: term_a, term_b, pair_force, inv_rho_ab, vsig_u
     integer :: k, sb
     do k = 1, count
@@ -453,12 +464,13 @@ contains
       vdotr = ((0.0_dp + (va(1) - vb1)*e1) + (va(2) - vb2)*e2) + (va(3) - vb3)*e3
       grad_a = grad_a_factor*dfdq(k)
       grad_b = sigma*inv_h_b_power(k)*dfdq_b(k)
+      v_visc = merge(viscous_approach(k), vdotr, reconstructed)
       ! Both viscous pressures are computed, then selected (approaching pairs).
-      q_a = -0.5_dp*rho_a*(alpha_a*sound_a - beta*vdotr)*vdotr
+      q_a = -0.5_dp*rho_a*(alpha_a*sound_a - beta*v_visc)*v_visc
       q_b = -0.5_dp*neighbour(P_RHO, sb)*(neighbour(P_ALPHA, sb)*neighbour(P_SOUND, sb) &
-                                          - beta*vdotr)*vdotr
-      q_a = merge(q_a, 0.0_dp, vdotr < 0.0_dp)
-      q_b = merge(q_b, 0.0_dp, vdotr < 0.0_dp)
+                                          - beta*v_visc)*v_visc
+      q_a = merge(q_a, 0.0_dp, v_visc < 0.0_dp)
+      q_b = merge(q_b, 0.0_dp, v_visc < 0.0_dp)
       term_a = (pressure_a + q_a)*grad_h_factor_a
       term_b = (neighbour(P_PRESSURE, sb) + q_b) &
                /(neighbour(P_OMEGA, sb)*neighbour(P_KAPPA, sb)**2)
@@ -487,6 +499,111 @@ contains
       signal(k) = 0.5_dp*(sound_a + neighbour(P_SOUND, sb)) - min(approach(k), 0.0_dp)
     end do
   end subroutine kernel_gradient_pair_terms
+
+  !> The approach speed the viscosity sees with the MAGMA2 reconstruction
+  !> (Rosswog 2020, MNRAS 498, 4230): v_ab.e_ab less half the sum of the two
+  !> velocity slopes along the pair, van Leer limited (separation = r_a - r_b,
+  !> e_ab its direction).  It may weaken an approach, never create or
+  !> strengthen one: where the slopes are not the pair's (gas leaving a mirror
+  !> wall, separating from its images) it made separating pairs viscous, and
+  !> q v_ab.e_ab > 0 cools (the 3D wall shock's cold trailing edge reached
+  !> u < 0 in its first step).  So it is clipped to [v_ab.e_ab, 0]: the
+  !> viscosity only heats.
+  pure real(dp) function reconstructed_approach(ndim, dvdx_a, dvdx_b, separation, vdotr, &
+                                                e_ab) result(v_visc)
+    integer, intent(in) :: ndim
+    real(dp), intent(in) :: dvdx_a(3, 3), dvdx_b(3, 3), separation(3), vdotr, e_ab(3)
+    real(dp) :: slope_a(3), slope_b(3), along_a, along_b, ratio_ab, limiter
+    slope_a = 0.0_dp
+    slope_b = 0.0_dp
+    slope_a(1:ndim) = matmul(dvdx_a(1:ndim, 1:ndim), separation(1:ndim))
+    slope_b(1:ndim) = matmul(dvdx_b(1:ndim, 1:ndim), separation(1:ndim))
+    along_a = dot_product(slope_a(1:ndim), separation(1:ndim))
+    along_b = dot_product(slope_b(1:ndim), separation(1:ndim))
+    limiter = 0.0_dp
+    if (along_a*along_b > 0.0_dp) then
+      ratio_ab = along_a/along_b
+      limiter = min(1.0_dp, 4.0_dp*ratio_ab/(1.0_dp + ratio_ab)**2)
+    end if
+    v_visc = vdotr - 0.5_dp*limiter*dot_product(slope_a + slope_b, e_ab)
+    v_visc = min(0.0_dp, max(vdotr, v_visc))
+  end function reconstructed_approach
+
+  !> reconstructed_approach for the pairs of one particle a (velocity va,
+  !> velocity gradient dvdx_a; the neighbours' gradients in cell order,
+  !> gradient(:, slot), as 3 x 3 tensors column by column), as the passes of
+  !> kernel_gradient_pair_terms: the same operations in the same order (a
+  !> mirror image's tensor and velocity by exact sign factors, the products
+  !> summed in index order as matmul and dot_product do), so the same bits,
+  !> branch-free in scalars, so that the compiler vectorises it.  Below 3D the
+  !> tensors, velocities and separations are zero beyond ndim, and adding
+  !> those zero terms changes no sum.
+  pure subroutine reconstructed_approaches(count, slot, flip, r, dx1, dx2, dx3, neighbour, &
+                                           gradient, va, dvdx_a, approach)
+    integer, intent(in) :: count
+    integer, intent(in) :: slot(*), flip(*)
+    real(dp), intent(in) :: r(*), dx1(*), dx2(*), dx3(*), neighbour(NPACKED, *)
+    real(dp), intent(in) :: gradient(9, *), va(3), dvdx_a(3, 3)
+    real(dp), intent(out) :: approach(*)
+    real(dp) :: inv_r, s1, s2, s3, e1, e2, e3, f1, f2, f3, vb1, vb2, vb3, vdotr
+    real(dp) :: a11, a21, a31, a12, a22, a32, a13, a23, a33
+    real(dp) :: g11, g21, g31, g12, g22, g32, g13, g23, g33
+    real(dp) :: slope_a1, slope_a2, slope_a3, slope_b1, slope_b2, slope_b3
+    real(dp) :: along_a, along_b, ratio_ab, limiter, v_visc
+    logical :: limited
+    integer :: k, sb
+    a11 = dvdx_a(1, 1); a21 = dvdx_a(2, 1); a31 = dvdx_a(3, 1)
+    a12 = dvdx_a(1, 2); a22 = dvdx_a(2, 2); a32 = dvdx_a(3, 2)
+    a13 = dvdx_a(1, 3); a23 = dvdx_a(2, 3); a33 = dvdx_a(3, 3)
+    do k = 1, count
+      sb = slot(k)
+      inv_r = 1.0_dp/r(k)
+      s1 = dx1(k)
+      s2 = dx2(k)
+      s3 = dx3(k)
+      e1 = s1*inv_r
+      e2 = s2*inv_r
+      e3 = s3*inv_r
+      f1 = real(1 - 2*iand(flip(k), 1), dp)
+      f2 = real(1 - iand(flip(k), 2), dp)
+      f3 = real(1 - iand(flip(k), 4)/2, dp)
+      vb1 = neighbour(P_VELOCITY, sb)*f1
+      vb2 = neighbour(P_VELOCITY + 1, sb)*f2
+      vb3 = neighbour(P_VELOCITY + 2, sb)*f3
+      vdotr = ((0.0_dp + (va(1) - vb1)*e1) + (va(2) - vb2)*e2) + (va(3) - vb3)*e3
+      g11 = gradient(1, sb)*(f1*f1)
+      g21 = gradient(2, sb)*(f2*f1)
+      g31 = gradient(3, sb)*(f3*f1)
+      g12 = gradient(4, sb)*(f1*f2)
+      g22 = gradient(5, sb)*(f2*f2)
+      g32 = gradient(6, sb)*(f3*f2)
+      g13 = gradient(7, sb)*(f1*f3)
+      g23 = gradient(8, sb)*(f2*f3)
+      g33 = gradient(9, sb)*(f3*f3)
+      slope_a1 = ((0.0_dp + a11*s1) + a12*s2) + a13*s3
+      slope_a2 = ((0.0_dp + a21*s1) + a22*s2) + a23*s3
+      slope_a3 = ((0.0_dp + a31*s1) + a32*s2) + a33*s3
+      slope_b1 = ((0.0_dp + g11*s1) + g12*s2) + g13*s3
+      slope_b2 = ((0.0_dp + g21*s1) + g22*s2) + g23*s3
+      slope_b3 = ((0.0_dp + g31*s1) + g32*s2) + g33*s3
+      along_a = ((0.0_dp + slope_a1*s1) + slope_a2*s2) + slope_a3*s3
+      along_b = ((0.0_dp + slope_b1*s1) + slope_b2*s2) + slope_b3*s3
+      ! The limiter of the limited pairs (along_a along_b > 0).  Vectorised,
+      ! it is computed for every pair and then selected (-fno-trapping-math
+      ! lets the compiler divide before it selects), so every pair gets
+      ! operands that raise no floating-point exception: a non-zero divisor,
+      ! a ratio in [0, 1e100].  For the limited pairs, whose ratio is positive
+      ! (and far below 1e100), neither changes a bit.
+      limited = along_a*along_b > 0.0_dp
+      ratio_ab = along_a/merge(along_b, 1.0_dp, along_b /= 0.0_dp)
+      ratio_ab = min(max(ratio_ab, 0.0_dp), 1.0e100_dp)
+      limiter = merge(min(1.0_dp, 4.0_dp*ratio_ab/(1.0_dp + ratio_ab)**2), 0.0_dp, limited)
+      v_visc = ((0.0_dp + (slope_a1 + slope_b1)*e1) + (slope_a2 + slope_b2)*e2) &
+               + (slope_a3 + slope_b3)*e3
+      v_visc = vdotr - 0.5_dp*limiter*v_visc
+      approach(k) = min(0.0_dp, max(vdotr, v_visc))
+    end do
+  end subroutine reconstructed_approaches
 
   !> Signal speed of the conductivity for a pressure difference delta_p and
   !> an approach speed v_ab . e_ab: Price (2008) sqrt(delta_p / rho_ab), ours,

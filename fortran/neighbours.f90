@@ -95,7 +95,7 @@ module sph_neighbours
   end type neighbour_list_t
 
   !> Columns of neighbour_list_t%pair_terms.
-  integer, parameter :: PAIR_TERMS = 9
+  integer, parameter :: PAIR_TERMS = 10
 
   interface
     !> neighbour_scan.c: the slots first..last of x_sorted within reach of
@@ -640,6 +640,9 @@ contains
       allocate (list%q(capacity), list%f(capacity), list%dfdq(capacity), &
                 list%f_b(capacity), list%dfdq_b(capacity), list%inv_h_b(capacity), &
                 list%pair_terms(capacity, PAIR_TERMS))
+      ! Defined throughout: a column that a pass reads but an option leaves
+      ! unfilled (the reconstructed approach speeds without reconstruction).
+      list%pair_terms = 0.0_dp
     end subroutine grow_scratch
 
     !> Reallocate to `capacity`, keeping the first `keep` values.
