@@ -176,7 +176,7 @@ contains
       real(dp) :: grad_a, grad_b, term_a, term_b, q_a, q_b, du_a, vsig_max
       real(dp) :: rho_ab, h_ab, mu, pi_ab, grad_mean, vsig_u, lap_u, ratio, alpha_ab
       real(dp) :: c_a(3, 3), c_b(3, 3), g_a(3), g_b(3), separation(3), w_a, w_b, du_cond
-      real(dp) :: dvdx_a(3, 3), dvdx_b(3, 3)
+      real(dp) :: dvdx_a(3, 3)
       real(dp) :: v_visc, inv_ha_dim, inv_ha_grad, inv_r, inv_rho_ab
       real(dp) :: grad_h_factor_a
       integer :: k, b, sb, i, ndim
@@ -191,7 +191,6 @@ contains
       reconstruct = opt%reconstruction == RECONSTRUCTION_VAN_LEER
       need_laplacian = opt%cond_switch == COND_SWITCH_PRICE
       dvdx_a = 0.0_dp
-      dvdx_b = 0.0_dp
       if (reconstruct) &
         dvdx_a(1:ndim, 1:ndim) = reshape(velocity_gradient(1:ndim*ndim, a), [ndim, ndim])
       c_a = 0.0_dp
@@ -235,16 +234,18 @@ contains
         ratio = sign(1.0_dp, divv(a))*mass(a)*wa
       end if
 
+      ! The approach speeds the viscosity sees with the reconstruction first,
+      ! in list%pair_terms(:, 10); both pair loops below read them.
+      if (variational .and. reconstruct) &
+        call reconstructed_approaches(list%count, list%slot, list%flip, list%r, list%dx(:, 1), &
+                                      list%dx(:, 2), list%dx(:, 3), packed, packed_gradient, va, &
+                                      dvdx_a, list%pair_terms(:, 10))
+
       if (variational .and. .not. use_matrix) then
         ! The terms of the general loop below for kernel gradients, as passes
         ! over the list without branches, which the compiler vectorises
         ! (gathering from `packed`); the sums then run in list order, so the
         ! results are the same bits as the general loop's.
-        ! The reconstructed approach speeds first; the pair terms read them.
-        if (reconstruct) &
-          call reconstructed_approaches(list%count, list%slot, list%flip, list%r, &
-                                        list%dx(:, 1), list%dx(:, 2), list%dx(:, 3), packed, &
-                                        packed_gradient, va, dvdx_a, list%pair_terms(:, 10))
         select case (ndim)   ! list%q = power(1/h_b, D + 1)
         case (1)
           do k = 1, list%count
@@ -321,10 +322,7 @@ contains
           if (variational) then
             ! Approach speed seen by the viscosity (reconstructed or not).
             v_visc = vdotr
-            if (reconstruct) then
-              dvdx_b = image_tensor(ndim, velocity_gradient(:, b), list%flip(k))
-              v_visc = reconstructed_approach(ndim, dvdx_a, dvdx_b, list%dx(k, :), vdotr, dx)
-            end if
+            if (reconstruct) v_visc = list%pair_terms(k, 10)
             q_a = 0.0_dp
             q_b = 0.0_dp
             if (v_visc < 0.0_dp) then
@@ -423,7 +421,7 @@ contains
   !> Branch-free, over explicit-shape arrays and with one array per output
   !> (no run-time alias checks), so that the compiler vectorises it.
   !> inv_h_b_power holds (1/h_b)^(D+1).  With `reconstructed`, the viscosity
-  !> sees viscous_approach(k) (reconstructed_approach) in place of v_ab.e_ab.
+  !> sees viscous_approach(k) (reconstructed_approaches) in place of v_ab.e_ab.
   !> Outputs per pair k:
   !>   force_x, force_y, force_z: X_b (term_a grad_a + term_b grad_b) e_ab (subtracted from acc_a),
   !>   heating: X_b term_a grad_a v_ab.e_ab, conduction: Price (2008) heating,
@@ -501,43 +499,20 @@ contains
   end subroutine kernel_gradient_pair_terms
 
   !> The approach speed the viscosity sees with the MAGMA2 reconstruction
-  !> (Rosswog 2020, MNRAS 498, 4230): v_ab.e_ab less half the sum of the two
-  !> velocity slopes along the pair, van Leer limited (separation = r_a - r_b,
-  !> e_ab its direction).  It may weaken an approach, never create or
-  !> strengthen one: where the slopes are not the pair's (gas leaving a mirror
-  !> wall, separating from its images) it made separating pairs viscous, and
+  !> (Rosswog 2020, MNRAS 498, 4230), for the pairs of one particle a
+  !> (velocity va, velocity gradient dvdx_a; the neighbours' gradients in
+  !> cell order, gradient(:, slot), 3 x 3 column by column): v_ab.e_ab less
+  !> half the sum of the two velocity slopes along the pair, van Leer
+  !> limited.  It may weaken an approach, never create or strengthen one:
+  !> where the slopes are not the pair's (gas leaving a mirror wall,
+  !> separating from its images) it made separating pairs viscous, and
   !> q v_ab.e_ab > 0 cools (the 3D wall shock's cold trailing edge reached
   !> u < 0 in its first step).  So it is clipped to [v_ab.e_ab, 0]: the
-  !> viscosity only heats.
-  pure real(dp) function reconstructed_approach(ndim, dvdx_a, dvdx_b, separation, vdotr, &
-                                                e_ab) result(v_visc)
-    integer, intent(in) :: ndim
-    real(dp), intent(in) :: dvdx_a(3, 3), dvdx_b(3, 3), separation(3), vdotr, e_ab(3)
-    real(dp) :: slope_a(3), slope_b(3), along_a, along_b, ratio_ab, limiter
-    slope_a = 0.0_dp
-    slope_b = 0.0_dp
-    slope_a(1:ndim) = matmul(dvdx_a(1:ndim, 1:ndim), separation(1:ndim))
-    slope_b(1:ndim) = matmul(dvdx_b(1:ndim, 1:ndim), separation(1:ndim))
-    along_a = dot_product(slope_a(1:ndim), separation(1:ndim))
-    along_b = dot_product(slope_b(1:ndim), separation(1:ndim))
-    limiter = 0.0_dp
-    if (along_a*along_b > 0.0_dp) then
-      ratio_ab = along_a/along_b
-      limiter = min(1.0_dp, 4.0_dp*ratio_ab/(1.0_dp + ratio_ab)**2)
-    end if
-    v_visc = vdotr - 0.5_dp*limiter*dot_product(slope_a + slope_b, e_ab)
-    v_visc = min(0.0_dp, max(vdotr, v_visc))
-  end function reconstructed_approach
-
-  !> reconstructed_approach for the pairs of one particle a (velocity va,
-  !> velocity gradient dvdx_a; the neighbours' gradients in cell order,
-  !> gradient(:, slot), as 3 x 3 tensors column by column), as the passes of
-  !> kernel_gradient_pair_terms: the same operations in the same order (a
-  !> mirror image's tensor and velocity by exact sign factors, the products
-  !> summed in index order as matmul and dot_product do), so the same bits,
-  !> branch-free in scalars, so that the compiler vectorises it.  Below 3D the
-  !> tensors, velocities and separations are zero beyond ndim, and adding
-  !> those zero terms changes no sum.
+  !> viscosity only heats.  Branch-free in scalars, so that the compiler
+  !> vectorises it (a mirror image's tensor and velocity by exact sign
+  !> factors, the products summed in index order); below 3D the tensors,
+  !> velocities and separations are zero beyond ndim, and adding those zero
+  !> terms changes no sum.
   pure subroutine reconstructed_approaches(count, slot, flip, r, dx1, dx2, dx3, neighbour, &
                                            gradient, va, dvdx_a, approach)
     integer, intent(in) :: count
