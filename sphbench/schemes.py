@@ -75,11 +75,11 @@ SCHEMES: dict[str, dict] = {
 #: to narrow the kernel, loses that (the lattice's density error 8.07e-5:
 #: `sphbench run lattice_density --dim 1 --set kernel=M6 --set eta=0.85`),
 #: which is the 1D sine advection's error floor (L1 8.1e-5 at 256 and at 512;
-#: M4 at 1.0: 1.7e-5 and 4.2e-6).  M4 at
-#: 1.0 lowers the L1 errors of every 1D shock tube of the catalogue (Sod at
-#: 1280: 1.65e-3 against M6's 2.00e-3; `sphbench converge CASE --dim 1`).  In
-#: 2D and 3D a narrower kernel loses: M6 at eta = 0.9 makes the 2D Sod tube's
-#: L1(v) 1.93e-2 (against 1.29e-2) and the 3D tube's L1(rho) 9.1e-3 (8.8e-3).
+#: M4 at 1.0: 1.7e-5 and 4.2e-6).  M4 at 1.0 lowers the L1 errors of every 1D
+#: shock tube of the catalogue (Sod at 1280: 1.65e-3 against M6's 2.00e-3;
+#: `sphbench converge CASE --dim 1`).  In 2D and 3D a narrower kernel loses:
+#: M6 at eta = 0.9 makes the 2D Sod tube's L1(v) 1.93e-2 (against 1.29e-2) and
+#: the 3D tube's L1(rho) 9.1e-3 (8.8e-3).
 DIMENSION_OPTIONS: dict[str, dict[int, dict]] = {
     "shock": {1: {"kernel": "M4"}},
 }
