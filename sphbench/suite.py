@@ -101,10 +101,16 @@ def work_units(tier: str = "quick", threads: int | None = None, cases=None,
 
 
 def _history_arrays(history: list[dict]) -> dict[str, np.ndarray]:
-    """A family's per-step time series as one array per quantity."""
+    """A family's per-step time series as one array per quantity: the
+    quantities that are a number in every entry (a family may record other
+    things there too, e.g. the geodesic orbits' events, which are no series)."""
+    def number(value) -> bool:
+        return isinstance(value, (int, float, np.number)) and not isinstance(value, bool)
+
     if not history:
         return {}
-    return {key: np.array([h[key] for h in history], dtype=np.float64) for key in history[0]}
+    keys = [key for key in history[0] if all(number(h.get(key)) for h in history)]
+    return {key: np.array([h[key] for h in history], dtype=np.float64) for key in keys}
 
 
 def _classify(gate_checks: list[dict], order_checks: list[dict]) -> str:

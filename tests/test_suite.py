@@ -92,3 +92,17 @@ def test_progress_per_case_and_for_the_suite(tmp_path):
         progress.advanced("slow-1d", 0.5)
         progress.finished(entries[0])
     assert log.getvalue().startswith("slow") and "passed" in log.getvalue()
+
+
+def test_a_family_history_with_events_passes_through_the_suite(tmp_path):
+    """The geodesic orbits record events (lists) and their first state in
+    their history beside no number: the suite keeps what is a time series and
+    the case passes, as `sphbench run` has it (it was an error in `suite` and
+    `nightly`, so in ./scripts/verify, until 2026-12-20)."""
+    out = tmp_path / "report"
+    proc = subprocess.run([sys.executable, "-m", "sphbench", "suite", "--cases",
+                           "geodesic_schwarzschild", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert [e["status"] for e in summary["entries"]] == ["passed"], summary
