@@ -3,13 +3,18 @@
 Runs catalogue cases (each at its default resolution, or ``--resolution``) with the case's own
 numerics and with each variant (``--variant NAME key=value ...``, repeatable) in this process,
 one thread per run, and prints the density, velocity and pressure L1 errors (l1pp_rho is the
-per-particle mean of |rho - exact|, issue 17's norm for 3D Sod).  For example, the lead of the
-note of 2026-12-18:
+per-particle mean of |rho - exact|, issue 17's norm for 3D Sod and Sedov) and, for the Sedov
+blast, the shortfall of the peak density (``peak_rho_deficit``).  For example, the lead of the
+note of 2026-12-18, and issue 17's 3D Sedov at its own norm (t = 0.1, r < 1.5 R):
 
     python benchmarks/shock_options_scan.py --cases sod,toro3,toro5 --dim 1 \\
         --variant vel cond_signal=velocity --variant au0 alpha_u=0.0
     python benchmarks/shock_options_scan.py --cases sod --dim 3 --resolution 140 \\
         --variant vel cond_signal=velocity
+    python benchmarks/shock_options_scan.py --cases sedov_3d --dim 3 --resolution 36 \\
+        --variant issue t_end=0.1 analysis_radius=0.6878 \\
+        --variant issue-textbook t_end=0.1 analysis_radius=0.6878 reconstruction=none \\
+        alpha_u=1.0 cond_signal=price2008
 
 Not a timed test; a failed run is printed and the scan goes on.
 """
@@ -23,7 +28,7 @@ from sphbench.cases import load_case
 from sphbench.cli import _parse_sets
 from sphbench.runner import run_case
 
-NORMS = ("l1_rho", "l1pp_rho", "l1_v", "l1_P")
+NORMS = ("l1_rho", "l1pp_rho", "l1_v", "l1_P", "peak_rho_deficit")
 
 
 def main() -> None:
@@ -38,7 +43,7 @@ def main() -> None:
     for name, *settings in args.variant:
         variants[name] = _parse_sets(settings)
     width = max(len(n) for n in variants) + 2
-    print(f"{'case':<14}{'variant':<{width}}" + "".join(f"{n:>12}" for n in NORMS))
+    print(f"{'case':<14}{'variant':<{width}}" + "".join(f"{n:>18}" for n in NORMS))
     for name in args.cases.split(","):
         case = load_case(name)
         for label, overrides in variants.items():
@@ -50,7 +55,7 @@ def main() -> None:
                 continue
             metrics = result["metrics"]
             print(f"{name:<14}{label:<{width}}"
-                  + "".join(f"{metrics[n]:>12.4e}" if n in metrics else f"{'-':>12}"
+                  + "".join(f"{metrics[n]:>18.4e}" if n in metrics else f"{'-':>18}"
                             for n in NORMS), flush=True)
 
 

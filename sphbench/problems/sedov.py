@@ -8,8 +8,9 @@ SPH practice.
 
 Analysis.  The exact similarity solution (sphbench.exact.sedov, Kamm &
 Timmes 2007); volume-weighted L1 of the density and of the radial velocity
-inside ``analysis_radius``, and the relative offset of the density peak
-from the exact shock radius.
+inside ``analysis_radius``, the relative offset of the density peak from
+the exact shock radius, and the shortfall of the peak density from the
+exact one.
 """
 
 from __future__ import annotations
@@ -70,4 +71,9 @@ def analyze(sim: Simulation, params: dict) -> dict:
     return {**error_norms("rho", p.rho[inside], rho, volumes),
             **error_norms("v", vr[inside], v, volumes), **binned,
             # where the SPH density peaks, against the exact shock radius
-            "shock_position_error": float(abs(r[np.argmax(p.rho)] - radius) / radius)}
+            "shock_position_error": float(abs(r[np.argmax(p.rho)] - radius) / radius),
+            # how far the largest SPH density falls short of the exact peak,
+            # the strong-shock compression (gamma + 1) / (gamma - 1) of the
+            # ambient rho = 1: 1 - max(rho) / rho_peak (lower is better)
+            "peak_rho_deficit": float(1.0 - np.max(p.rho) * (sim.options.gamma - 1.0)
+                                      / (sim.options.gamma + 1.0))}
