@@ -135,24 +135,30 @@ contains
   end subroutine reduce_step_info
 
   !> New key ranges from the keys of all particles weighted by `cost` (the
-  !> measured cost per particle of each rank), gathered on rank 0: rank r
-  !> gets the keys whose cumulative cost is about r / ranks of the total.
-  !> Then the particles move to their owners.  The key box is the cube on
-  !> the bounding box of all particles (the box itself on periodic and
-  !> walled axes).
+  !> measured cost per particle of each rank): rank r gets the keys whose
+  !> cumulative cost is about r / ranks of the total, and at least one
+  !> particle while there are as many particles as ranks.  No rank holds
+  !> more than its own keys: the bounds are found by bisection of the key
+  !> range, every rank counting its keys below the trial bounds, and one sum
+  !> of those counts over the ranks per bisection step (at most 63 steps for
+  !> all bounds at once).  Then the particles move to their owners.  The key
+  !> box is the cube on the bounding box of all particles (the box itself on
+  !> periodic and walled axes).
   subroutine balance(dom, opt, snap, cost)
     type(domain_t), intent(inout) :: dom
     type(sph_options_t), intent(in) :: opt
     type(snapshot_t), intent(inout) :: snap
     real(dp), intent(in) :: cost
-    integer :: axis, n, r, total, k
-    integer(i8), allocatable :: keys(:), all_keys(:)
-    real(dp), allocatable :: all_cost(:)
-    integer, allocatable :: counts(:), displs(:), order(:), first(:)
-    real(dp) :: lower(3), upper(3), weights(1), accumulated, target
-    real(dp), allocatable :: cost_of(:)
+    integer :: axis, n, r, k, ranks
+    integer(i8), allocatable :: keys(:), sorted(:), bounds(:)
+    integer, allocatable :: order(:)
+    real(dp), allocatable :: targets(:), below(:)
+    real(dp) :: lower(3), upper(3), totals(2)
+    integer(i8) :: total
+    integer(i8), allocatable :: first(:)
 
     n = snap%n
+    ranks = dom%ranks
     do axis = 1, 3
       if (axis > dom%ndim) then
         lower(axis) = 0.0_dp
@@ -170,66 +176,107 @@ contains
     ! (a tube along x into pieces along x, not into thin slices across it).
     dom%key_lower = lower
     dom%key_extent = max(maxval(upper(1:dom%ndim) - lower(1:dom%ndim)), tiny(1.0_dp))
-    allocate (keys(n), counts(0:dom%ranks - 1), displs(0:dom%ranks - 1))
+    allocate (keys(n), sorted(n), order(n), bounds(ranks - 1), targets(ranks - 1), &
+              below(ranks - 1), first(0:ranks))
     call morton_keys_in(dom%ndim, n, snap%x, dom%key_lower, dom%key_extent, keys)
-    call MPI_Gather(n, 1, MPI_INTEGER, counts, 1, MPI_INTEGER, 0, dom%comm)
-    allocate (cost_of(0:dom%ranks - 1))
-    weights(1) = cost
-    call MPI_Gather(weights, 1, MPI_DOUBLE_PRECISION, cost_of, 1, MPI_DOUBLE_PRECISION, 0, &
-                    dom%comm)
-    if (dom%rank == 0) then
-      displs(0) = 0
-      do r = 1, dom%ranks - 1
-        displs(r) = displs(r - 1) + counts(r - 1)
-      end do
-      total = sum(counts)
-    else
-      total = 0
+    order = [(k, k=1, n)]
+    call merge_sort(n, keys, order)
+    sorted = keys(order)
+    totals = [cost*real(n, dp), real(n, dp)]
+    call same_sums(totals)
+    total = nint(totals(2), i8)
+
+    ! The cost bounds: the least key with r / ranks of the cost below it.
+    targets = [(totals(1)*real(r, dp)/real(ranks, dp), r=1, ranks - 1)]
+    call least_keys_above(cost, targets, bounds)
+    ! first(r): the place in key order of rank r's first particle; then at
+    ! least one particle per rank (the first `total` ranks if fewer).
+    do r = 1, ranks - 1
+      below(r) = real(count_below(bounds(r)), dp)
+    end do
+    call same_sums(below)
+    first(0) = 1
+    first(ranks) = total + 1
+    do r = 1, ranks - 1
+      if (total >= ranks) then
+        first(r) = min(max(nint(below(r), i8) + 1, first(r - 1) + 1), total + 1 - (ranks - r))
+      else
+        first(r) = min(int(r, i8) + 1, total + 1)
+      end if
+    end do
+    ! Where that moved a bound, the least key with first(r) - 1 particles below.
+    if (any([(first(r) /= nint(below(r), i8) + 1, r=1, ranks - 1)])) then
+      targets = [(real(first(r) - 1, dp), r=1, ranks - 1)]
+      call least_keys_above(1.0_dp, targets, bounds)
     end if
-    allocate (all_keys(max(total, 1)), all_cost(max(total, 1)), order(max(total, 1)))
-    call MPI_Gatherv(keys, n, MPI_INTEGER8, all_keys, counts, displs, MPI_INTEGER8, 0, &
-                     dom%comm)
-    if (dom%rank == 0) then
-      do r = 0, dom%ranks - 1
-        all_cost(displs(r) + 1:displs(r) + counts(r)) = cost_of(r)
-      end do
-      order(1:total) = [(k, k=1, total)]
-      call merge_sort(total, all_keys, order)
-      ! first(r): the first particle (in key order) of rank r, where the
-      ! cumulative cost passes r / ranks of the total; then at least one
-      ! particle per rank (while there are as many particles as ranks).
-      allocate (first(0:dom%ranks))
-      first(0) = 1
-      first(dom%ranks) = total + 1
-      accumulated = 0.0_dp
-      r = 1
-      target = sum(all_cost(1:total))/dom%ranks
-      do k = 1, total
-        do while (r < dom%ranks .and. accumulated >= target*r)
-          first(r) = k
-          r = r + 1
-        end do
-        accumulated = accumulated + all_cost(order(k))
-      end do
-      do while (r < dom%ranks)
-        first(r) = total + 1
-        r = r + 1
-      end do
-      do r = 1, dom%ranks - 1
-        first(r) = min(max(first(r), first(r - 1) + 1), total + 1 - (dom%ranks - r))
-      end do
-      dom%splitters(0) = 0_i8
-      dom%splitters(dom%ranks) = huge(1_i8)
-      do r = 1, dom%ranks - 1
-        if (first(r) <= total .and. first(r) >= 1) then
-          dom%splitters(r) = all_keys(order(first(r)))
+    dom%splitters(0) = 0_i8
+    dom%splitters(ranks) = huge(1_i8)
+    do r = 1, ranks - 1
+      dom%splitters(r) = merge(bounds(r), huge(1_i8), first(r) <= total)
+    end do
+    call migrate(dom, snap)
+
+  contains
+
+    !> Local keys below `key` (binary search of `sorted`).
+    integer function count_below(key) result(m)
+      integer(i8), intent(in) :: key
+      integer :: low, high, middle
+      low = 0
+      high = n
+      do while (low < high)
+        middle = (low + high + 1)/2
+        if (sorted(middle) < key) then
+          low = middle
         else
-          dom%splitters(r) = huge(1_i8)
+          high = middle - 1
         end if
       end do
-    end if
-    call MPI_Bcast(dom%splitters, dom%ranks + 1, MPI_INTEGER8, 0, dom%comm)
-    call migrate(dom, snap)
+      m = low
+    end function count_below
+
+    !> For each target t, the least key K with sum over ranks of weight x
+    !> (keys < K) >= t (huge(1_i8) if none): bisection, one sum over the
+    !> ranks a step.
+    subroutine least_keys_above(weight, wanted, found)
+      real(dp), intent(in) :: weight, wanted(:)
+      integer(i8), intent(out) :: found(:)
+      integer(i8) :: low(size(wanted)), high(size(wanted)), middle(size(wanted))
+      real(dp) :: sums(size(wanted))
+      integer :: j
+      ! Invariant: the sum below low(j) is under the target, below high(j) it
+      ! is not (or high(j) = huge); no key is below 0, so a target of zero or
+      ! less is met there.
+      low = 0_i8
+      high = merge(0_i8, huge(1_i8), wanted <= 0.0_dp)
+      do while (any(high - low > 1_i8))
+        do j = 1, size(wanted)
+          middle(j) = low(j) + (high(j) - low(j))/2_i8
+          sums(j) = weight*real(count_below(middle(j)), dp)
+        end do
+        call same_sums(sums)
+        do j = 1, size(wanted)
+          if (high(j) - low(j) <= 1_i8) cycle
+          if (sums(j) >= wanted(j)) then
+            high(j) = middle(j)
+          else
+            low(j) = middle(j)
+          end if
+        end do
+      end do
+      found = high
+    end subroutine least_keys_above
+
+    !> Sums over the ranks that are the same bits on every rank (summed on
+    !> rank 0 and sent to all; an allreduce need not promise that), so that
+    !> every rank takes the same bisection steps.
+    subroutine same_sums(values)
+      real(dp), intent(inout) :: values(:)
+      real(dp) :: summed(size(values))
+      call MPI_Reduce(values, summed, size(values), MPI_DOUBLE_PRECISION, MPI_SUM, 0, dom%comm)
+      if (dom%rank == 0) values = summed
+      call MPI_Bcast(values, size(values), MPI_DOUBLE_PRECISION, 0, dom%comm)
+    end subroutine same_sums
   end subroutine balance
 
   !> Every particle goes to the rank that owns its key.

@@ -1301,7 +1301,9 @@ contains
 
   !> Halo and communication totals of this run (rank 0 prints those of all).
   subroutine report_domain()
-    real(dp) :: halo_mean, halo_max, bytes_mean, comm_max, core_max, rest_max
+    real(dp) :: halo_mean, halo_max, bytes_mean, comm_max, core_max, rest_max, fewest, most
+    fewest = global_min(dom, real(dom%owned, dp))
+    most = global_max(dom, real(dom%owned, dp))
     core_max = global_max(dom, core_seconds)
     rest_max = global_max(dom, total_seconds - core_seconds)
     halo_mean = global_sum(dom, real(dom%halo_received, dp))/dom%ranks/max(dom%steps + 1, 1_i8)
@@ -1317,6 +1319,8 @@ contains
     write (output_unit, '(a,f0.3,a,f0.3,a)') 'sphcore: time in steps of the slowest rank: ', &
       core_max, ' s in the core (its halo refresh included), ', rest_max, &
       ' s in the decomposition (halo, migration, copies)'
+    write (output_unit, '(a,i0,a,i0)') 'sphcore: particles owned per rank at the end: fewest ', &
+      nint(fewest), ', most ', nint(most)
   end subroutine report_domain
 
   subroutine usage(unit)

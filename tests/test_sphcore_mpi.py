@@ -332,6 +332,22 @@ def test_balancing_changes_no_bit(tmp_path):
     assert_identical(final_state(tmp_path / "final.hdf5"), expected, "balanced every 10 steps")
 
 
+@pytest.mark.parametrize("ranks", [3, 4])
+def test_first_balance_shares_the_particles_equally(tmp_path, ranks):
+    """The first balance weighs every particle alike: the key bounds, found
+    by bisection over the ranks' own keys (no rank gathers them all), give
+    each rank N / ranks particles to within one (the tube starts at rest, so
+    a run of one short step ends with the first balance's shares)."""
+    particles, options = sod(2, 48)
+    from test_sphcore import prepare
+    param_file = prepare(tmp_path, particles, options, 1e-9)
+    result = run_ranks(param_file, ranks)
+    assert result.returncode == 0, result.stderr[-2000:]
+    shares = re.search(r"owned per rank at the end: fewest (\d+), most (\d+)", result.stdout)
+    fewest, most = int(shares.group(1)), int(shares.group(2))
+    assert most - fewest <= 1 and fewest == particles.n // ranks, result.stdout[-1000:]
+
+
 def test_more_ranks_than_particles(tmp_path):
     """19 particles on 22 ranks: ranks without particles take part in every
     exchange and reduction, and the result is still one process's."""
