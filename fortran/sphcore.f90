@@ -122,6 +122,9 @@ module sphcore_setup
     !> balancing reaches this multiple of the mean (>= 1; at most every 10
     !> steps).  No result depends on it, only the speed.
     real(dp) :: balance_threshold = 1.2_dp
+    !> Time-symmetric steps: fixed-point iterations of dt = (tau(start) +
+    !> tau(end)) / 2, each a trial step (Hut, Makino & McMillan 1995; 0: none).
+    integer :: symmetric_steps = 0
   end type run_parameters_t
 
   public :: read_parameters, make_options, output_parameters, run_signature, &
@@ -155,6 +158,7 @@ contains
     logical :: test_particles
     character(len=PATH_LEN) :: log_file, snapshot_prefix
     real(dp) :: snapshot_interval, balance_threshold
+    integer :: symmetric_steps
     logical :: restart
     namelist /sphcore/ ic_file, output_file, t_end, ndim, kernel, eta, h_tolerance, &
       h_max_iterations, gamma, formulation, alpha, alpha_min, alpha_max, beta, av_switch, &
@@ -166,7 +170,7 @@ contains
       softening, softening_length, free_fall_factor, orbit_factor, external_potential, &
       potential_mass, potential_centre, schwarzschild_radius, pairs_per_thread, metric, &
       black_hole_mass, black_hole_spin, test_particles, accretion_radius, frame_velocity, &
-      energy_variable, balance_threshold
+      energy_variable, balance_threshold, symmetric_steps
     character(len=512) :: iomsg
     integer :: unit, ios
 
@@ -230,6 +234,7 @@ contains
     snapshot_every_steps = p%snapshot_every_steps
     reorder_every = p%reorder_every
     balance_threshold = p%balance_threshold
+    symmetric_steps = p%symmetric_steps
     snapshot_prefix = p%snapshot_prefix
     restart = p%restart
 
@@ -308,6 +313,7 @@ contains
     p%snapshot_every_steps = snapshot_every_steps
     p%reorder_every = reorder_every
     p%balance_threshold = balance_threshold
+    p%symmetric_steps = symmetric_steps
     p%snapshot_prefix = adjustl(snapshot_prefix)
     p%restart = restart
 
@@ -333,6 +339,9 @@ contains
     else if (.not. (ieee_is_finite(p%balance_threshold) .and. p%balance_threshold >= 1.0_dp)) then
       call set_error(status, message, SPH_ERR_INPUT, path// &
                      ': balance_threshold must be >= 1 (the slowest over the mean step time)')
+    else if (p%symmetric_steps < 0) then
+      call set_error(status, message, SPH_ERR_INPUT, path// &
+                     ': symmetric_steps must be >= 0 (iterations of the time-symmetric step)')
     else if (len_trim(p%snapshot_prefix) == 0 .and. (p%snapshot_interval > 0.0_dp .or. &
                                                      p%snapshot_every_steps > 0)) then
       call set_error(status, message, SPH_ERR_INPUT, path//': snapshot_prefix is empty')
@@ -413,7 +422,7 @@ contains
 
     logical function is_key(name)
       character(len=*), intent(in) :: name
-      character(len=24), parameter :: keys(60) = [character(len=24) :: &
+      character(len=24), parameter :: keys(61) = [character(len=24) :: &
         'ic_file', 'output_file', 't_end', 'ndim', 'kernel', 'eta', 'h_tolerance', &
         'h_max_iterations', 'gamma', 'formulation', 'alpha', 'alpha_min', 'alpha_max', &
         'beta', 'av_switch', 'av_decay', 'alpha_u', 'cond_switch', 'courant', &
@@ -425,7 +434,7 @@ contains
         'softening_length', 'free_fall_factor', 'orbit_factor', 'external_potential', &
         'potential_mass', 'potential_centre', 'schwarzschild_radius', 'pairs_per_thread', &
         'metric', 'black_hole_mass', 'black_hole_spin', 'test_particles', 'accretion_radius', &
-        'frame_velocity', 'energy_variable', 'balance_threshold']
+        'frame_velocity', 'energy_variable', 'balance_threshold', 'symmetric_steps']
       is_key = len_trim(name) > 0 .and. any(keys == name)
     end function is_key
 
@@ -646,6 +655,7 @@ contains
     call param_add(list, 'restart', merge(1, 0, p%restart))
     call param_add(list, 'reorder_every', p%reorder_every)
     call param_add(list, 'balance_threshold', p%balance_threshold)
+    call param_add(list, 'symmetric_steps', p%symmetric_steps)
   end subroutine output_parameters
 
   !> The parameters that shape the evolution, as 'key=value;...' with reals
@@ -681,6 +691,8 @@ contains
       ';test_particles='//merge('T', 'F', p%test_particles)//';accretion_radius='// &
       real_text(p%accretion_radius)//';frame_velocity='//reals_text(p%frame_velocity)// &
       ';energy_variable='//trim(p%energy_variable)
+    ! Only when on, so that the snapshots of runs without it keep their signature.
+    if (p%symmetric_steps > 0) text = text//';symmetric_steps='//int_text(p%symmetric_steps)
   contains
     function real_text(x) result(s)
       real(dp), intent(in) :: x
@@ -1055,27 +1067,13 @@ program sphcore
       if (.not. ieee_is_finite(dt)) &
         call die(EXIT_RUN_FAILED, 'no finite time step (dt = '//real_text(dt)// &
                  '); is everything at rest?')
+      if (par%symmetric_steps > 0) call symmetric_dt()
       if (distributed) then
         call distributed_step()
-      else if (relativistic) then
-        call driver_sr_step(dt, nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, &
-                            snap%dudt, snap%h, snap%rho, snap%omega, snap%pressure, &
-                            snap%sound_speed, snap%alpha, snap%alpha_u, snap%divv, &
-                            snap%potential, snap%frozen, snap%momentum, snap%energy, info, &
-                            status, message)
       else
-        call driver_step(dt, nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, snap%dudt, &
-                         snap%h, snap%rho, snap%omega, snap%pressure, snap%sound_speed, &
-                         snap%alpha, snap%alpha_u, snap%divv, snap%potential, snap%frozen, &
-                         ns, snap%sink_x, snap%sink_v, snap%sink_acc, snap%sink_spin, &
-                         snap%sink_torque, snap%sink_mass, snap%sink_radius, snap%sink_softening, &
-                         snap%sink_potential, info, status, message)
+        call core_step()
       end if
-      if (status /= SPH_OK) then
-        write (text, '(i0)') steps + 1
-        call die(EXIT_RUN_FAILED, 'step '//trim(text)//' at t = '//real_text(time)//': '// &
-                 message)
-      end if
+      call stop_if_failed()
       time = time + dt
       steps = steps + 1
       if (time > target - 1.0e-12_dp*py_max(target, 1.0_dp)) time = target
@@ -1269,6 +1267,58 @@ contains
     call reduce_step_info(dom, info)
   end subroutine with_halo
 
+  !> The core's step of length dt on this process's particles.
+  subroutine core_step()
+    if (relativistic) then
+      call driver_sr_step(dt, nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, &
+                          snap%dudt, snap%h, snap%rho, snap%omega, snap%pressure, &
+                          snap%sound_speed, snap%alpha, snap%alpha_u, snap%divv, &
+                          snap%potential, snap%frozen, snap%momentum, snap%energy, info, &
+                          status, message)
+    else
+      call driver_step(dt, nd, n, snap%x, snap%v, snap%acc, snap%mass, snap%u, snap%dudt, &
+                       snap%h, snap%rho, snap%omega, snap%pressure, snap%sound_speed, &
+                       snap%alpha, snap%alpha_u, snap%divv, snap%potential, snap%frozen, &
+                       ns, snap%sink_x, snap%sink_v, snap%sink_acc, snap%sink_spin, &
+                       snap%sink_torque, snap%sink_mass, snap%sink_radius, snap%sink_softening, &
+                       snap%sink_potential, info, status, message)
+    end if
+  end subroutine core_step
+
+  subroutine stop_if_failed()
+    if (status == SPH_OK) return
+    write (text, '(i0)') steps + 1
+    call die(EXIT_RUN_FAILED, 'step '//trim(text)//' at t = '//real_text(time)//': '//message)
+  end subroutine stop_if_failed
+
+  !> Simulation._symmetric_dt (sphbench/core.py), line for line: each of
+  !> symmetric_steps iterations takes a trial step of dt from a copy of the
+  !> state (on every rank, without migration), reads the time-step limits at
+  !> its end and puts the state back; dt = (tau(start) + tau(end)) / 2, landed
+  !> on the target (Hut, Makino & McMillan 1995).
+  subroutine symmetric_dt()
+    type(snapshot_t) :: saved
+    type(step_info_t) :: saved_info
+    real(dp) :: tau_end
+    integer :: iteration
+    saved = snap
+    saved_info = info
+    do iteration = 1, par%symmetric_steps
+      if (distributed) then
+        call with_halo(initial=.false.)
+      else
+        call core_step()
+      end if
+      call stop_if_failed()
+      tau_end = py_min(py_min(info%dt_courant, info%dt_force), info%dt_gravity)
+      snap = saved
+      n = snap%n
+      info = saved_info
+      dt = py_min(0.5_dp*(dt_next + tau_end), target - time)
+      if (target - (time + dt) < 1.0e-12_dp*py_max(target, 1.0_dp)) dt = target - time
+    end do
+  end subroutine symmetric_dt
+
   !> One step over the ranks (with_halo), then every particle to the owner
   !> of its key, and a new balance of the key ranges when the slowest rank's
   !> work reaches balance_threshold times the mean.
@@ -1345,6 +1395,7 @@ contains
       '  external_potential potential_mass potential_centre schwarzschild_radius', &
       '  pairs_per_thread metric black_hole_mass black_hole_spin test_particles', &
       '  accretion_radius frame_velocity energy_variable balance_threshold', &
+      '  symmetric_steps', &
       'Sinks (point masses) come from PartType5 of ic_file.', &
       'Defaults are those of sphbench.core.Options. restart = .true. continues the run', &
       'saved in ic_file (any sphcore snapshot) bit for bit. Exit status: 0 on success,', &

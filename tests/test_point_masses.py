@@ -51,9 +51,9 @@ def _run(simulation, t_end, which=0, relative_to=None):
     return np.array(times), np.array(positions)
 
 
-def _binary_run(orbits, orbit_factor):
-    simulation = Simulation(Particles.empty(3), Options(ndim=3, orbit_factor=orbit_factor),
-                            sinks=_binary())
+def _binary_run(orbits, orbit_factor, symmetric_steps=0):
+    options = Options(ndim=3, orbit_factor=orbit_factor, symmetric_steps=symmetric_steps)
+    simulation = Simulation(Particles.empty(3), options, sinks=_binary())
     start = simulation.conserved()
     period = kepler_period(1.0, 1.0)
     times, positions = _run(simulation, orbits * period, which=1, relative_to=0)
@@ -97,6 +97,52 @@ def test_kepler_binary_errors_fall_with_the_step():
     coarse = _binary_run(20, 0.02)
     fine = _binary_run(20, 0.01)
     assert abs(fine["energy"]) < abs(coarse["energy"]) / 4
+
+
+def test_symmetric_steps_stop_the_energy_drift():
+    """Time-symmetric steps (Options.symmetric_steps, Hut, Makino & McMillan
+    1995): over 20 orbits the binary's energy drifts by -6.5e-5 with the step
+    of the start state and changes by 3.9e-10 with one iteration of
+    dt = (tau(start) + tau(end)) / 2 (measured), in the same number of steps
+    (6627); angular momentum stays at round-off either way."""
+    plain = _binary_run(20, 0.02)
+    symmetric = _binary_run(20, 0.02, symmetric_steps=1)
+    assert abs(plain["energy"]) > 3e-5
+    assert abs(symmetric["energy"]) < MARGIN * 3.9e-10
+    assert abs(symmetric["angular"]) < 1e-13 and symmetric["momentum"] < 1e-15
+    assert abs(symmetric["steps"] / plain["steps"] - 1) < 1e-3
+
+
+def test_a_symmetric_step_is_a_plain_step_of_its_length():
+    """The trial steps leave nothing behind: gas and sinks stepped with the
+    symmetric step's dt are the same bits as a run that was given that dt."""
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-1, 1, (400, 3))
+    x = x[np.linalg.norm(x, axis=1) < 1]
+    sinks = PointMasses.create([[0.0, 0.0, 1.5]], [[0.3, 0.0, 0.0]], [0.5], radius=[0.1])
+    options = Options(ndim=3, self_gravity="tree", symmetric_steps=2)
+
+    def simulation(options):
+        gas = Particles.create(x, np.zeros_like(x), 1.0 / len(x), 0.05, 1.0, eta=1.2)
+        return Simulation(gas, options, sinks=sinks.copy(), threads=1)
+    symmetric = simulation(options)
+    plain = simulation(options.with_(symmetric_steps=0))
+    for _ in range(4):
+        dt = symmetric._symmetric_dt(symmetric._landing(symmetric.dt_next, 1.0), 1.0)
+        assert dt != symmetric.dt_next           # the iteration moved it
+        symmetric.step(dt)
+        plain.step(dt)
+    for name in ("x", "v", "u", "h", "rho", "acc", "dudt", "potential"):
+        assert np.array_equal(getattr(symmetric.particles, name),
+                              getattr(plain.particles, name)), name
+    assert np.array_equal(symmetric.sinks.x, plain.sinks.x)
+    assert symmetric.dt_next == plain.dt_next
+
+
+@pytest.mark.parametrize("value", [-1, 1.5, True, "1"])
+def test_bad_symmetric_steps_is_an_error(value):
+    with pytest.raises(SphInputError, match="symmetric_steps must be an integer >= 0"):
+        Options(ndim=3, symmetric_steps=value).configure()
 
 
 def _test_mass_run(rs, orbit_factor, radial_periods):

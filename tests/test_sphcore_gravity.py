@@ -67,8 +67,12 @@ def _check(result):
     return result
 
 
-def test_python_and_sphcore_agree_bit_for_bit_with_gravity_and_accretion(tmp_path):
+@pytest.mark.parametrize("symmetric_steps", [0, 1])
+def test_python_and_sphcore_agree_bit_for_bit_with_gravity_and_accretion(tmp_path,
+                                                                           symmetric_steps):
+    """With time-symmetric steps too: sphcore's trial steps are Python's."""
     particles, sinks, options = _cloud_and_sinks()
+    options = options.with_(symmetric_steps=symmetric_steps)
     t_end = 0.15
     _check(run_sphcore(_write(tmp_path, particles, sinks, options, t_end), threads=2))
     got = _state(tmp_path / "final.hdf5")
@@ -93,8 +97,10 @@ def test_python_and_sphcore_agree_bit_for_bit_with_gravity_and_accretion(tmp_pat
         np.testing.assert_array_equal(got[key], value, err_msg=key)
 
 
-def test_restart_with_sinks_is_bit_for_bit(tmp_path):
+@pytest.mark.parametrize("symmetric_steps", [0, 1])
+def test_restart_with_sinks_is_bit_for_bit(tmp_path, symmetric_steps):
     particles, sinks, options = _cloud_and_sinks(n=300, seed=9)
+    options = options.with_(symmetric_steps=symmetric_steps)
     common = dict(snapshot_interval=0.05)
     _check(run_sphcore(_write(tmp_path, particles, sinks, options, 0.15, name="a.nml",
                               output_file="a.hdf5", snapshot_prefix="a", **common)))

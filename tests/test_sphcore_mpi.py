@@ -271,6 +271,21 @@ def test_sinks_with_gas_and_accretion_are_the_same_bits_on_any_number_of_ranks(t
         assert (tmp_path / "log.csv").read_text() == expected_log, label
 
 
+def test_symmetric_steps_are_the_same_bits_on_three_ranks(tmp_path):
+    """Time-symmetric steps (symmetric_steps = 1): every rank takes the trial
+    step from its copy of the state and the ranks agree on its end's time-step
+    limits, so the run with gas, self-gravity and accreting sinks is one
+    process's."""
+    from test_sphcore_gravity import _cloud_and_sinks, _write
+    particles, sinks, options = _cloud_and_sinks(n=300, seed=6)
+    param_file = _write(tmp_path, particles, sinks, options.with_(symmetric_steps=1), 0.06,
+                        log_every=1, log_file="log.csv")
+    expected = final_state(_run(param_file, None, 1))
+    expected_log = (tmp_path / "log.csv").read_text()
+    assert_identical(final_state(_run(param_file, 3, 1)), expected, "symmetric, 3 ranks")
+    assert (tmp_path / "log.csv").read_text() == expected_log
+
+
 def test_best_scheme_is_the_same_bits_on_three_ranks(tmp_path):
     """The `best` scheme (C6, matrix gradients, pressure volumes X = P^k,
     reconstruction) on Gresho-Chan: pressure volumes read the halo's

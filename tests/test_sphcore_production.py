@@ -392,6 +392,7 @@ def test_killed_run_leaves_only_complete_snapshots(tmp_path):
 @pytest.mark.parametrize("entries, expected", [
     (dict(snapshot_interval=-0.1), "snapshot_interval must be >= 0"),
     (dict(snapshot_every_steps=-2), "snapshot_every_steps must be >= 0"),
+    (dict(symmetric_steps=-1), "symmetric_steps must be >= 0"),
     (dict(snapshot_interval=0.1, snapshot_prefix=""), "snapshot_prefix is empty"),
     (dict(restart=True), "holds no restart data"),
     (dict(snapshot_intervall=0.1), "snapshot_intervall"),
