@@ -39,7 +39,8 @@ module sph_io_hdf5
                   h5aopen_f, h5acreate_f, h5aclose_f, h5aread_f, h5awrite_f, h5aexists_f, &
                   h5aget_space_f, h5screate_f, h5screate_simple_f, h5sclose_f, &
                   h5sget_simple_extent_ndims_f, h5sget_simple_extent_dims_f, &
-                  h5sget_simple_extent_npoints_f, H5S_SCALAR_F, &
+                  h5sget_simple_extent_npoints_f, H5S_SCALAR_F, h5sselect_hyperslab_f, &
+                  H5S_SELECT_SET_F, &
                   h5tcopy_f, h5tset_size_f, h5tset_strpad_f, h5tclose_f, H5T_FORTRAN_S1, &
                   h5aget_type_f, h5tget_size_f, &
                   H5T_STR_NULLTERM_F, H5T_NATIVE_DOUBLE, H5T_IEEE_F64LE, H5T_STD_I32LE, &
@@ -132,6 +133,12 @@ module sph_io_hdf5
     module procedure param_add_real, param_add_integer, param_add_text, param_add_reals
   end interface param_add
 
+  !> Gas particles first .. first + count - 1 of a file.
+  type :: particle_range_t
+    integer :: first = 1
+    integer :: count = 0
+  end type particle_range_t
+
   public :: read_snapshot, write_snapshot, param_add
 
   !> Longest path handled (temporary names included).
@@ -165,11 +172,19 @@ contains
   !> SmoothingLength and Density are required; Masses may instead come from
   !> Header/MassTable(1); Pressure, ViscosityAlpha, IsBoundary and
   !> ParticleIDs are optional.  A file without Header/Dimension is 3D.
-  subroutine read_snapshot(path, snap, status, message)
+  !> With `part` and `parts`: only the gas particles of part `part` (0 ..
+  !> parts - 1) of parts equal contiguous shares of the file (the first
+  !> floor(n part / parts) are another part's), so that each MPI rank holds
+  !> only its share; `total` is then the file's gas particle count.  Sinks
+  !> and the header are read whole.
+  subroutine read_snapshot(path, snap, status, message, part, parts, total)
     character(len=*), intent(in) :: path
     type(snapshot_t), intent(out) :: snap
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    integer, intent(in), optional :: part, parts
+    integer, intent(out), optional :: total
+    type(particle_range_t) :: share
     integer(hid_t) :: file_id, header, gas
     integer(hsize_t) :: dims(2)
     integer :: err, rank, ncol
@@ -264,20 +279,31 @@ contains
                        ': Header/NumPart_ThisFile(0) differs from the length of Coordinates')
         exit reading
       end if
+      ! The share to read; every check of a dataset's length is against the
+      ! file's n, then snap%n becomes the share's.
+      if (present(total)) total = snap%n
+      share%first = 1
+      share%count = snap%n
+      if (present(part) .and. present(parts)) then
+        share%first = int(int(snap%n, i8)*part/parts) + 1
+        share%count = int(int(snap%n, i8)*(part + 1)/parts) - share%first + 1
+      end if
 
-      call read_vectors(gas, 'Coordinates', ncol, snap%n, vectors, path, status, message)
+      call read_vectors(gas, 'Coordinates', ncol, snap%n, vectors, path, status, message, share)
       if (status /= SPH_OK) exit reading
-      allocate (snap%x(snap%ndim, snap%n))
       snap%x = vectors(1:snap%ndim, :)
-      call read_vectors(gas, 'Velocities', ncol, snap%n, vectors, path, status, message)
+      call read_vectors(gas, 'Velocities', ncol, snap%n, vectors, path, status, message, share)
       if (status /= SPH_OK) exit reading
-      allocate (snap%v(snap%ndim, snap%n))
       snap%v = vectors(1:snap%ndim, :)
 
-      call read_reals(gas, 'InternalEnergy', snap%n, snap%u, .true., found, path, status, message)
-      call read_reals(gas, 'SmoothingLength', snap%n, snap%h, .true., found, path, status, message)
-      call read_reals(gas, 'Density', snap%n, snap%rho, .true., found, path, status, message)
-      call read_reals(gas, 'Masses', snap%n, snap%mass, .false., found, path, status, message)
+      call read_reals(gas, 'InternalEnergy', snap%n, snap%u, .true., found, path, status, &
+                      message, share)
+      call read_reals(gas, 'SmoothingLength', snap%n, snap%h, .true., found, path, status, &
+                      message, share)
+      call read_reals(gas, 'Density', snap%n, snap%rho, .true., found, path, status, message, &
+                      share)
+      call read_reals(gas, 'Masses', snap%n, snap%mass, .false., found, path, status, message, &
+                      share)
       if (status /= SPH_OK) exit reading
       if (.not. found) then
         mass_table = 0.0_dp
@@ -288,24 +314,27 @@ contains
                          ': no PartType0/Masses and no positive Header/MassTable(0)')
           exit reading
         end if
-        allocate (snap%mass(snap%n), source=mass_table(1))
+        allocate (snap%mass(share%count), source=mass_table(1))
       end if
       call read_reals(gas, 'Pressure', snap%n, snap%pressure, .false., found, path, status, &
-                      message)
-      if (status == SPH_OK .and. .not. found) allocate (snap%pressure(snap%n), source=0.0_dp)
+                      message, share)
+      if (status == SPH_OK .and. .not. found) allocate (snap%pressure(share%count), source=0.0_dp)
       call read_reals(gas, 'ViscosityAlpha', snap%n, snap%alpha, .false., found, path, status, &
-                      message)
-      if (status == SPH_OK .and. .not. found) allocate (snap%alpha(snap%n), source=1.0_dp)
-      call read_ints(gas, 'IsBoundary', snap%n, snap%frozen, found, path, status, message)
-      if (status == SPH_OK .and. .not. found) allocate (snap%frozen(snap%n), source=0)
-      call read_ids(gas, 'ParticleIDs', snap%n, snap%ids, found, path, status, message)
-      if (status == SPH_OK .and. .not. found) snap%ids = [(int(a, i8), a=1, snap%n)]
+                      message, share)
+      if (status == SPH_OK .and. .not. found) allocate (snap%alpha(share%count), source=1.0_dp)
+      call read_ints(gas, 'IsBoundary', snap%n, snap%frozen, found, path, status, message, &
+                     share)
+      if (status == SPH_OK .and. .not. found) allocate (snap%frozen(share%count), source=0)
+      call read_ids(gas, 'ParticleIDs', snap%n, snap%ids, found, path, status, message, share)
+      if (status == SPH_OK .and. .not. found) &
+        snap%ids = [(int(a, i8), a=share%first, share%first + share%count - 1)]
       if (status /= SPH_OK) exit reading
-      call read_relativistic(gas, ncol, snap, path, status, message)
+      call read_relativistic(gas, ncol, snap, path, status, message, share)
       if (status /= SPH_OK) exit reading
       call read_reals(gas, 'Potentials', snap%n, snap%potential, .false., found, path, status, &
-                      message)
-      if (status == SPH_OK .and. .not. found) allocate (snap%potential(snap%n), source=0.0_dp)
+                      message, share)
+      if (status == SPH_OK .and. .not. found) &
+        allocate (snap%potential(share%count), source=0.0_dp)
       call read_sinks(file_id, ncol, snap, path, status, message)
       if (status /= SPH_OK) exit reading
       if (snap%n == 0 .and. snap%ns == 0) then
@@ -313,7 +342,9 @@ contains
                        ': no gas particles (PartType0) and no sinks (PartType5)')
         exit reading
       end if
-      call read_restart_data(file_id, gas, ncol, snap, path, status, message)
+      call read_restart_data(file_id, gas, ncol, snap, path, status, message, share)
+      ! From here on the snapshot holds the share.
+      snap%n = share%count
     end block reading
 
     if (gas >= 0) call h5gclose_f(gas, err)
@@ -325,13 +356,14 @@ contains
 
   !> The evolved variables of a special-relativistic snapshot, when the file
   !> holds them: CanonicalMomentum and CanonicalEnergy (both or neither).
-  subroutine read_relativistic(gas, ncol, snap, path, status, message)
+  subroutine read_relativistic(gas, ncol, snap, path, status, message, share)
     integer(hid_t), intent(in) :: gas
     integer, intent(in) :: ncol
     type(snapshot_t), intent(inout) :: snap
     character(len=*), intent(in) :: path
     integer, intent(inout) :: status
     character(len=*), intent(inout) :: message
+    type(particle_range_t), intent(in) :: share
     logical :: has_momentum, has_energy, found
     integer :: err
     real(dp), allocatable :: vectors(:, :)
@@ -353,12 +385,12 @@ contains
                      'CanonicalMomentum without PartType0/CanonicalEnergy')
       return
     end if
-    call read_vectors(gas, 'CanonicalMomentum', ncol, snap%n, vectors, path, status, message)
+    call read_vectors(gas, 'CanonicalMomentum', ncol, snap%n, vectors, path, status, message, &
+                      share)
     if (status /= SPH_OK) return
-    allocate (snap%momentum(snap%ndim, snap%n))
     snap%momentum = vectors(1:snap%ndim, :)
     call read_reals(gas, 'CanonicalEnergy', snap%n, snap%energy, .true., found, path, &
-                    status, message)
+                    status, message, share)
     snap%relativistic = status == SPH_OK
   end subroutine read_relativistic
 
@@ -454,13 +486,14 @@ contains
 
   !> The integrator state of a sphcore snapshot, when the file holds it:
   !> the derivative fields and /RestartData (all or nothing).
-  subroutine read_restart_data(file_id, gas, ncol, snap, path, status, message)
+  subroutine read_restart_data(file_id, gas, ncol, snap, path, status, message, share)
     integer(hid_t), intent(in) :: file_id, gas
     integer, intent(in) :: ncol
     type(snapshot_t), intent(inout) :: snap
     character(len=*), intent(in) :: path
     integer, intent(inout) :: status
     character(len=*), intent(inout) :: message
+    type(particle_range_t), intent(in) :: share
     character(len=*), parameter :: fields(5) = [character(len=18) :: 'InternalEnergyRate', &
       'VelocityDivergence', 'GradHTerm', 'SoundSpeed', 'ConductivityAlpha']
     integer(hid_t) :: group
@@ -481,19 +514,19 @@ contains
       if (err < 0 .or. .not. exists) return
     end do
 
-    call read_vectors(gas, 'Acceleration', ncol, snap%n, vectors, path, status, message)
+    call read_vectors(gas, 'Acceleration', ncol, snap%n, vectors, path, status, message, share)
     if (status /= SPH_OK) return
-    allocate (snap%acc(snap%ndim, snap%n))
     snap%acc = vectors(1:snap%ndim, :)
     call read_reals(gas, 'InternalEnergyRate', snap%n, snap%dudt, .true., found, path, &
-                    status, message)
+                    status, message, share)
     call read_reals(gas, 'VelocityDivergence', snap%n, snap%divv, .true., found, path, &
-                    status, message)
-    call read_reals(gas, 'GradHTerm', snap%n, snap%omega, .true., found, path, status, message)
+                    status, message, share)
+    call read_reals(gas, 'GradHTerm', snap%n, snap%omega, .true., found, path, status, message, &
+                    share)
     call read_reals(gas, 'SoundSpeed', snap%n, snap%sound_speed, .true., found, path, &
-                    status, message)
+                    status, message, share)
     call read_reals(gas, 'ConductivityAlpha', snap%n, snap%alpha_u, .true., found, path, &
-                    status, message)
+                    status, message, share)
     if (status /= SPH_OK) return
 
     call open_group(file_id, 'RestartData', group, path, status, message)
@@ -604,21 +637,49 @@ contains
                                  ': cannot read the shape of PartType0/'//name)
   end subroutine dataset_shape
 
-  !> Read a whole dataset into memory of the given type; the caller has
+  !> Read a dataset into memory of the given type: whole, or with `share`
+  !> its rows share%first .. (the last axis in Fortran order); the caller has
   !> checked its size against the buffer.
-  subroutine read_dataset(loc, name, mem_type, buf, path, status, message)
+  subroutine read_dataset(loc, name, mem_type, buf, path, status, message, share)
     integer(hid_t), intent(in) :: loc, mem_type
     character(len=*), intent(in) :: name, path
     type(c_ptr), intent(in) :: buf
     integer, intent(inout) :: status
     character(len=*), intent(inout) :: message
-    integer(hid_t) :: dset
+    type(particle_range_t), intent(in), optional :: share
+    integer(hid_t) :: dset, file_space, memory_space
+    integer(hsize_t) :: dims(2), maxdims(2), offset(2), counts(2)
     type(c_ptr) :: address
-    integer :: err, err_close
+    integer :: err, err_close, rank
     if (status /= SPH_OK) return
     address = buf
+    if (present(share)) then
+      if (share%count == 0) return      ! an empty share reads nothing
+    end if
     call h5dopen_f(loc, name, dset, err)
-    if (err >= 0) then
+    if (err >= 0 .and. present(share)) then
+      ! A hyperslab of the rows: all columns of a (ncol, n) dataset.
+      call h5dget_space_f(dset, file_space, err)
+      if (err >= 0) call h5sget_simple_extent_ndims_f(file_space, rank, err)
+      if (err >= 0 .and. (rank == 1 .or. rank == 2)) then
+        call h5sget_simple_extent_dims_f(file_space, dims(1:rank), maxdims(1:rank), err)
+        offset(1:rank) = 0
+        counts(1:rank) = dims(1:rank)
+        offset(rank) = int(share%first - 1, hsize_t)
+        counts(rank) = int(share%count, hsize_t)
+        if (err >= 0) call h5sselect_hyperslab_f(file_space, H5S_SELECT_SET_F, offset(1:rank), &
+                                                 counts(1:rank), err)
+        if (err >= 0) call h5screate_simple_f(rank, counts(1:rank), memory_space, err)
+        if (err >= 0) then
+          call h5dread_f(dset, mem_type, address, err, memory_space, file_space)
+          call h5sclose_f(memory_space, err_close)
+        end if
+      else
+        err = -1
+      end if
+      call h5sclose_f(file_space, err_close)
+      call h5dclose_f(dset, err_close)
+    else if (err >= 0) then
       call h5dread_f(dset, mem_type, address, err)
       call h5dclose_f(dset, err_close)
     end if
@@ -656,13 +717,15 @@ contains
                    ' must have shape '//trim(expected))
   end subroutine check_length
 
-  subroutine read_vectors(loc, name, ncol, n, values, path, status, message)
+  !> n rows of ncol (n the dataset's length; with `share` only its rows).
+  subroutine read_vectors(loc, name, ncol, n, values, path, status, message, share)
     integer(hid_t), intent(in) :: loc
     character(len=*), intent(in) :: name, path
     integer, intent(in) :: ncol, n
     real(dp), allocatable, intent(inout) :: values(:, :)
     integer, intent(inout) :: status
     character(len=*), intent(inout) :: message
+    type(particle_range_t), intent(in), optional :: share
     real(dp), allocatable, target :: buf(:, :)
     logical :: found
     integer :: stat
@@ -673,16 +736,24 @@ contains
       call set_error(status, message, SPH_ERR_INPUT, trim(path)//': no dataset PartType0/'//name)
       return
     end if
-    allocate (buf(ncol, n), stat=stat)
+    allocate (buf(ncol, rows(n, share)), stat=stat)
     if (stat /= 0) then
       call set_error(status, message, SPH_ERR_MEMORY, 'cannot allocate memory for '//name)
       return
     end if
-    call read_dataset(loc, name, H5T_NATIVE_DOUBLE, c_loc(buf), path, status, message)
+    call read_dataset(loc, name, H5T_NATIVE_DOUBLE, c_loc(buf), path, status, message, share)
     if (status == SPH_OK) call move_alloc(buf, values)
   end subroutine read_vectors
 
-  subroutine read_reals(loc, name, n, values, required, found, path, status, message)
+  !> Rows a read keeps: n, or those of the share.
+  pure integer function rows(n, share)
+    integer, intent(in) :: n
+    type(particle_range_t), intent(in), optional :: share
+    rows = n
+    if (present(share)) rows = share%count
+  end function rows
+
+  subroutine read_reals(loc, name, n, values, required, found, path, status, message, share)
     integer(hid_t), intent(in) :: loc
     character(len=*), intent(in) :: name, path
     integer, intent(in) :: n
@@ -691,6 +762,7 @@ contains
     logical, intent(out) :: found
     integer, intent(inout) :: status
     character(len=*), intent(inout) :: message
+    type(particle_range_t), intent(in), optional :: share
     real(dp), allocatable, target :: buf(:)
     integer :: stat
     found = .false.
@@ -702,16 +774,16 @@ contains
                                    ': no dataset PartType0/'//name)
       return
     end if
-    allocate (buf(n), stat=stat)
+    allocate (buf(rows(n, share)), stat=stat)
     if (stat /= 0) then
       call set_error(status, message, SPH_ERR_MEMORY, 'cannot allocate memory for '//name)
       return
     end if
-    call read_dataset(loc, name, H5T_NATIVE_DOUBLE, c_loc(buf), path, status, message)
+    call read_dataset(loc, name, H5T_NATIVE_DOUBLE, c_loc(buf), path, status, message, share)
     if (status == SPH_OK) call move_alloc(buf, values)
   end subroutine read_reals
 
-  subroutine read_ints(loc, name, n, values, found, path, status, message)
+  subroutine read_ints(loc, name, n, values, found, path, status, message, share)
     integer(hid_t), intent(in) :: loc
     character(len=*), intent(in) :: name, path
     integer, intent(in) :: n
@@ -719,18 +791,19 @@ contains
     logical, intent(out) :: found
     integer, intent(inout) :: status
     character(len=*), intent(inout) :: message
+    type(particle_range_t), intent(in), optional :: share
     integer(i4), allocatable, target :: buf(:)
     found = .false.
     if (status /= SPH_OK) return
     call check_length(loc, name, 0, n, path, found, status, message)
     if (status /= SPH_OK .or. .not. found) return
-    allocate (buf(n))
+    allocate (buf(rows(n, share)))
     call read_dataset(loc, name, h5kind_to_type(i4, H5_INTEGER_KIND), c_loc(buf), path, &
-                      status, message)
+                      status, message, share)
     if (status == SPH_OK) values = int(buf)
   end subroutine read_ints
 
-  subroutine read_ids(loc, name, n, values, found, path, status, message)
+  subroutine read_ids(loc, name, n, values, found, path, status, message, share)
     integer(hid_t), intent(in) :: loc
     character(len=*), intent(in) :: name, path
     integer, intent(in) :: n
@@ -738,14 +811,15 @@ contains
     logical, intent(out) :: found
     integer, intent(inout) :: status
     character(len=*), intent(inout) :: message
+    type(particle_range_t), intent(in), optional :: share
     integer(i8), allocatable, target :: buf(:)
     found = .false.
     if (status /= SPH_OK) return
     call check_length(loc, name, 0, n, path, found, status, message)
     if (status /= SPH_OK .or. .not. found) return
-    allocate (buf(n))
+    allocate (buf(rows(n, share)))
     call read_dataset(loc, name, h5kind_to_type(i8, H5_INTEGER_KIND), c_loc(buf), path, &
-                      status, message)
+                      status, message, share)
     if (status == SPH_OK) call move_alloc(buf, values)
   end subroutine read_ids
 

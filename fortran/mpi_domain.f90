@@ -84,7 +84,7 @@ module sph_mpi_domain
   !> drift must lie within the reach, or the step is redone.
   real(dp), parameter :: iterate_allowance = 1.1_dp
 
-  public :: domain_start, share_out, balance, migrate, build_halo, drop_halo, gather_state, &
+  public :: domain_start, balance, migrate, build_halo, drop_halo, gather_state, &
             reduce_step_info, global_max, global_min, global_sum, global_sum_int
 
 contains
@@ -100,22 +100,6 @@ contains
     dom%splitters = 0_i8
     dom%splitters(dom%ranks) = huge(1_i8)
   end subroutine domain_start
-
-  !> Every rank holds all particles of the file: each keeps a contiguous
-  !> share of them (before the first balance).
-  subroutine share_out(dom, snap)
-    type(domain_t), intent(inout) :: dom
-    type(snapshot_t), intent(inout) :: snap
-    real(dp), allocatable :: buffer(:, :)
-    integer :: first, last, k
-    first = int(int(snap%n, i8)*dom%rank/dom%ranks) + 1
-    last = int(int(snap%n, i8)*(dom%rank + 1)/dom%ranks)
-    allocate (buffer(field_count(snap), last - first + 1))
-    call pack_particles(snap, [(k, k=first, last)], buffer)
-    call resize_particles(snap, last - first + 1, 0)
-    call unpack_particles(buffer, snap, 1)
-    dom%owned = snap%n
-  end subroutine share_out
 
   !> The time-step limits and diagnostics of a step over all ranks (minima
   !> and maxima: exact, so the same as in one process).

@@ -761,7 +761,7 @@ program sphcore
   use mpi_f08, only: MPI_Init, MPI_Finalize, MPI_Initialized, MPI_Abort, MPI_COMM_WORLD, &
                      MPI_Wtime
   use sph_mpi_domain, only: domain_t, domain_start, balance, migrate, build_halo, drop_halo, &
-                            gather_state, share_out, global_max, global_min, global_sum, &
+                            gather_state, global_max, global_min, global_sum, &
                             global_sum_int, reduce_step_info
   use sph_exact_sum, only: exact_sum_t, exact_add, exact_value
   !$ use omp_lib, only: omp_get_max_threads
@@ -804,6 +804,9 @@ program sphcore
   character(len=32) :: text
   integer :: status, nargs, arg_length, steps, nthreads, n, nd, limiter, log_unit
   integer :: last_snapshot_step, ns
+  !> Gas particles in the initial-conditions file (n: this rank's share), and
+  !> how many of them are frozen.
+  integer :: n_file, frozen_count
   integer(i8) :: accreted_total
   !> GR accretion radius: totals of the particles removed (see restart_data_t%absorbed).
   real(dp) :: absorbed(8)
@@ -840,7 +843,8 @@ program sphcore
     call MPI_Init()
     call domain_start(dom)
   end if
-  ! Every rank reads the same input: an input error ends all of them alike.
+  ! Every rank reads the same parameters and header, each its share of the
+  ! gas: an input error ends all of them alike.
   ! ------------------------------------------------------------ input
   call read_parameters(trim(param_file), par, status, message)
   if (status /= SPH_OK) call die(EXIT_USAGE, message)
@@ -849,7 +853,15 @@ program sphcore
   call driver_configure(opt, status, message)
   if (status /= SPH_OK) call die(EXIT_USAGE, trim(param_file)//': invalid options: '//message)
 
-  call read_snapshot(trim(par%ic_file), snap, status, message)
+  ! On several ranks each reads only its share of the gas (the header and
+  ! the sinks whole), and they agree on any failure of a read.
+  if (dom%ranks > 1) then
+    call read_snapshot(trim(par%ic_file), snap, status, message, part=dom%rank, &
+                       parts=dom%ranks, total=n_file)
+    call dom%agree(status, message)
+  else
+    call read_snapshot(trim(par%ic_file), snap, status, message, total=n_file)
+  end if
   if (status /= SPH_OK) call die(EXIT_USAGE, 'cannot read the initial conditions (ic_file): ' &
                                  //message)
   if (snap%ndim /= par%ndim) then
@@ -941,23 +953,25 @@ program sphcore
 
   nthreads = 1
   !$ nthreads = omp_get_max_threads()
+  frozen_count = count(snap%frozen /= 0)
+  if (distributed) frozen_count = global_sum_int(dom, frozen_count)
   if (dom%rank == 0) then
-    write (output_unit, '(a,i0,a,i0,a,i0,a)') 'sphcore: ', n, ' particles (', &
-      count(snap%frozen /= 0), ' frozen), ndim = ', nd, ', kernel '//trim(par%kernel)//', '// &
+    write (output_unit, '(a,i0,a,i0,a,i0,a)') 'sphcore: ', n_file, ' particles (', &
+      frozen_count, ' frozen), ndim = ', nd, ', kernel '//trim(par%kernel)//', '// &
       trim(par%formulation)//', '//trim(par%physics)
     write (output_unit, '(a,es12.5,a,es12.5,a,i0,a,i0,a)') 'sphcore: from t = ', snap%time, &
       ' to t_end = ', t_end, ' with ', nthreads, ' OpenMP thread(s) on each of ', dom%ranks, &
       ' MPI rank(s)'
   end if
   if (distributed) then
-    ! Rank 0 keeps the header fields for the gathered state; each rank keeps
-    ! a share of the file's particles, then the key ranges are balanced.
+    ! Rank 0 keeps the header fields for the gathered state; each rank holds
+    ! its share of the file's particles, then the key ranges are balanced.
     ! One process refuses an empty file in its first evaluation; a rank
     ! without particles is normal here, so the whole file is checked now.
-    if (n < 1 .and. ns < 1) call die(EXIT_USAGE, 'initial conditions '//trim(par%ic_file)// &
+    if (n_file < 1 .and. ns < 1) call die(EXIT_USAGE, 'initial conditions '//trim(par%ic_file)// &
                                      ': need at least one particle or sink')
     if (dom%rank == 0) whole = snap
-    call share_out(dom, snap)
+    dom%owned = snap%n
     call balance(dom, opt, snap, 1.0_dp)
     n = snap%n
   end if
