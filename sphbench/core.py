@@ -701,8 +701,10 @@ class Simulation:
             stop_times: tuple[float, ...] = (), max_steps: int = 10_000_000) -> None:
         """Evolve to t_end, landing exactly on each of ``stop_times``.
 
-        A run that would need more than ``max_steps`` steps at its first time
-        step is refused before it starts (e.g. gamma = 1e19: a sound speed that
+        With ``Options.symmetric_steps`` each step's dt is made time-symmetric
+        here (``step(dt)`` takes the dt it is given).  A run that would need
+        more than ``max_steps`` steps at its first time step is refused before
+        it starts (e.g. gamma = 1e19: a sound speed that
         makes the step 1e-12), and one that takes more stops there."""
         self._activate()
         if t_end > self.time:
