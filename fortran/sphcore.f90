@@ -744,7 +744,7 @@ end module sphcore_setup
 
 program sphcore
   use, intrinsic :: iso_fortran_env, only: output_unit, error_unit, int64
-  use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
+  use, intrinsic :: ieee_arithmetic, only: ieee_is_finite, ieee_value, ieee_quiet_nan
   use sph_kinds, only: dp, i8
   use sph_errors, only: SPH_OK, SPH_ERR_INPUT, SPH_ERR_STATE, SPH_ERR_GEOMETRY, SPH_ERR_HALO
   use sph_config, only: sph_options_t, PHYSICS_SPECIAL_RELATIVISTIC, PHYSICS_GENERAL_RELATIVISTIC
@@ -807,6 +807,9 @@ program sphcore
   !> Gas particles in the initial-conditions file (n: this rank's share), and
   !> how many of them are frozen.
   integer :: n_file, frozen_count
+  !> The exact sums of the logged totals (9 totals, then 9 counts of terms
+  !> that were not finite), filled by add_terms and read by gas_totals.
+  type(exact_sum_t) :: gas_sums(18)
   integer(i8) :: accreted_total
   !> GR accretion radius: totals of the particles removed (see restart_data_t%absorbed).
   real(dp) :: absorbed(8)
@@ -1026,7 +1029,6 @@ program sphcore
       call die(EXIT_RUN_FAILED, 'initial conditions '//trim(par%ic_file)//': '//message)
     end if
     steps = 0
-    call gathered_view()
     energy0 = total_energy()
     next_output = 0
     next_snapshot = 0
@@ -1124,7 +1126,6 @@ program sphcore
   end if
   call system_clock(clock_end)
   wall = real(clock_end - clock_start, dp)/real(max(clock_rate, 1_int64), dp)
-  call gathered_view()
   energy = total_energy()
   if (par%log_every > 0) then
     if (mod(steps, par%log_every) /= 0) call log_state()
@@ -1642,11 +1643,10 @@ contains
   subroutine log_state()
     real(dp) :: mass, momentum(3), angular(3), kinetic, thermal, e
     integer :: k
-    call gathered_view()
-    if (dom%rank /= 0) return
     call conserved(mass, momentum, angular, kinetic, thermal)
     e = kinetic + thermal + info%potential_energy
     if (relativistic) e = total_energy()
+    if (dom%rank /= 0) return
     write (output_unit, '(a,i9,a,es22.15,a,es10.3,a,a7,a,es22.15,a,es10.3)') 'step ', steps, &
       '  t = ', time, '  dt = ', dt, ' ', LIMIT_NAMES(limiter), '  E = ', e, '  dE/E0 = ', &
       relative_change(e, energy0)
@@ -1676,37 +1676,40 @@ contains
   !> canonical momentum sum nu S and its moment sum nu x cross S (what
   !> the scheme conserves, Rosswog 2010), the bulk kinetic energy
   !> sum nu (Lorentz factor - 1) and the rest-frame thermal energy sum nu u.
+  !> The gas's totals are exact sums (sph_exact_sum), over the ranks too, so
+  !> they are the same numbers for any decomposition and any order in
+  !> memory, and no rank gathers the particles for them (a collective call
+  !> when distributed).  Every rank holds all sinks.
   subroutine conserved(mass, momentum, angular, kinetic, thermal)
     real(dp), intent(out) :: mass, momentum(3), angular(3), kinetic, thermal
-    real(dp) :: x(3), v(3), speed
+    real(dp) :: x(3), v(3), speed, totals(9), terms(9)
     integer :: a
-    mass = 0.0_dp
-    momentum = 0.0_dp
-    angular = 0.0_dp
-    kinetic = 0.0_dp
-    do a = 1, view%n
+    do a = 1, snap%n
       x = 0.0_dp
       v = 0.0_dp
-      x(1:nd) = view%x(:, a)
+      x(1:nd) = snap%x(:, a)
       ! The momentum per unit mass: S in a relativistic run, v otherwise.
       if (relativistic) then
-        v(1:nd) = view%momentum(:, a)
+        v(1:nd) = snap%momentum(:, a)
+        speed = norm2(snap%v(:, a))
+        terms(8) = snap%mass(a)*(1.0_dp/sqrt((1.0_dp - speed)*(1.0_dp + speed)) - 1.0_dp)
       else
-        v(1:nd) = view%v(:, a)
+        v(1:nd) = snap%v(:, a)
+        terms(8) = 0.5_dp*snap%mass(a)*sum(snap%v(:, a)**2)
       end if
-      mass = mass + view%mass(a)
-      momentum = momentum + view%mass(a)*v
-      angular = angular + view%mass(a)*[x(2)*v(3) - x(3)*v(2), x(3)*v(1) - x(1)*v(3), &
-                                        x(1)*v(2) - x(2)*v(1)]
-      if (relativistic) then
-        speed = norm2(view%v(:, a))
-        kinetic = kinetic + view%mass(a)*(1.0_dp/sqrt((1.0_dp - speed)*(1.0_dp + speed)) - &
-                                          1.0_dp)
-      end if
+      terms(1) = snap%mass(a)
+      terms(2:4) = snap%mass(a)*v
+      terms(5:7) = snap%mass(a)*[x(2)*v(3) - x(3)*v(2), x(3)*v(1) - x(1)*v(3), &
+                                 x(1)*v(2) - x(2)*v(1)]
+      terms(9) = snap%mass(a)*snap%u(a)
+      call add_terms(terms)
     end do
-    if (.not. relativistic) kinetic = 0.5_dp*sum(view%mass(1:view%n) &
-                                                 *sum(view%v(:, 1:view%n)**2, dim=1))
-    thermal = sum(view%mass(1:view%n)*view%u(1:view%n))
+    call gas_totals(totals)
+    mass = totals(1)
+    momentum = totals(2:4)
+    angular = totals(5:7)
+    kinetic = totals(8)
+    thermal = totals(9)
     ! What the GR accretion radius removed still counts (Simulation.conserved).
     mass = mass + absorbed(1)
     momentum = momentum + absorbed(3:5)
@@ -1714,28 +1717,68 @@ contains
     do a = 1, ns
       x = 0.0_dp
       v = 0.0_dp
-      x(1:nd) = view%sink_x(:, a)
-      v(1:nd) = view%sink_v(:, a)
-      mass = mass + view%sink_mass(a)
-      momentum = momentum + view%sink_mass(a)*v
-      angular = angular + view%sink_mass(a)*[x(2)*v(3) - x(3)*v(2), x(3)*v(1) - x(1)*v(3), &
-                                             x(1)*v(2) - x(2)*v(1)] + view%sink_spin(:, a)
-      kinetic = kinetic + 0.5_dp*view%sink_mass(a)*sum(v**2)
+      x(1:nd) = snap%sink_x(:, a)
+      v(1:nd) = snap%sink_v(:, a)
+      mass = mass + snap%sink_mass(a)
+      momentum = momentum + snap%sink_mass(a)*v
+      angular = angular + snap%sink_mass(a)*[x(2)*v(3) - x(3)*v(2), x(3)*v(1) - x(1)*v(3), &
+                                             x(1)*v(2) - x(2)*v(1)] + snap%sink_spin(:, a)
+      kinetic = kinetic + 0.5_dp*snap%sink_mass(a)*sum(v**2)
     end do
   end subroutine conserved
 
   !> Kinetic, thermal and gravitational energy of all particles and sinks;
   !> in a relativistic run the canonical energy sum nu epsilon (conserved
-  !> by the scheme).
+  !> by the scheme).  The gas's sum is exact (see `conserved`; collective).
   real(dp) function total_energy() result(e)
+    real(dp) :: totals(9), terms(9)
+    integer :: a
+    terms = 0.0_dp
+    do a = 1, snap%n
+      if (relativistic) then
+        terms(1) = snap%mass(a)*snap%energy(a)
+      else
+        terms(1) = snap%mass(a)*(0.5_dp*sum(snap%v(:, a)**2) + snap%u(a))
+      end if
+      call add_terms(terms)
+    end do
+    call gas_totals(totals)
     if (relativistic) then
-      e = sum(view%mass(1:view%n)*view%energy(1:view%n)) + absorbed(2)
+      e = totals(1) + absorbed(2)
     else
-      e = sum(view%mass(1:view%n)*(0.5_dp*sum(view%v(:, 1:view%n)**2, dim=1) &
-                                   + view%u(1:view%n))) + info%potential_energy
-      if (ns > 0) e = e + 0.5_dp*sum(view%sink_mass*sum(view%sink_v**2, dim=1))
+      e = totals(1) + info%potential_energy
+      if (ns > 0) e = e + 0.5_dp*sum(snap%sink_mass*sum(snap%sink_v**2, dim=1))
     end if
   end function total_energy
+
+  !> One particle's terms into the exact sums of `conserved` and
+  !> `total_energy`; a term that is not finite is counted instead (exact
+  !> sums take finite terms only), and makes its total NaN.
+  subroutine add_terms(terms)
+    real(dp), intent(in) :: terms(:)
+    integer :: k
+    do k = 1, size(terms)
+      if (ieee_is_finite(terms(k))) then
+        call exact_add(gas_sums(k), terms(k))
+      else
+        call exact_add(gas_sums(size(gas_sums) - size(terms) + k), 1.0_dp)
+      end if
+    end do
+  end subroutine add_terms
+
+  !> The sums add_terms made, over the ranks when distributed, as values
+  !> (NaN where a term was not finite); then the sums start again from zero.
+  subroutine gas_totals(totals)
+    real(dp), intent(out) :: totals(:)
+    integer :: k, half
+    half = size(gas_sums)/2
+    if (distributed) call dom%sum_over_processes(gas_sums)
+    do k = 1, size(totals)
+      totals(k) = exact_value(gas_sums(k))
+      if (exact_value(gas_sums(half + k)) > 0.0_dp) totals(k) = ieee_value(0.0_dp, ieee_quiet_nan)
+    end do
+    gas_sums = exact_sum_t()
+  end subroutine gas_totals
 
   real(dp) function relative_change(value, reference)
     real(dp), intent(in) :: value, reference

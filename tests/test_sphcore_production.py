@@ -154,8 +154,9 @@ def test_reorder_every_changes_no_particle_result(tmp_path, name):
     """reorder_every puts the particle arrays in Morton order every so many
     steps: the rows of the snapshots move, but each particle's data (by
     ParticleIDs) is the same bits as without reordering, also after a
-    restart from a reordered snapshot.  The particles start shuffled, so
-    that the Morton order moves rows in 1D too."""
+    restart from a reordered snapshot, and the logged totals (exact sums) are
+    the same numbers.  The particles start shuffled, so that the Morton order
+    moves rows in 1D too."""
     spec = RESTART_CASES[name]
     particles, options = sod(spec["dim"], spec["resolution"], **spec["options"])
     particles = particles.reordered(np.random.default_rng(9).permutation(particles.n))
@@ -163,10 +164,12 @@ def test_reorder_every_changes_no_particle_result(tmp_path, name):
     common = dict(option_entries(options), log_every=0, snapshot_interval=spec["interval"])
     check(run_sphcore(write_params(tmp_path / "plain.nml", dict(
         common, ic_file="ic.hdf5", output_file="plain.hdf5", t_end=spec["t_end"],
-        snapshot_prefix="plain"))))
+        snapshot_prefix="plain", log_every=1, log_file="plain.csv"))))
     check(run_sphcore(write_params(tmp_path / "mixed.nml", dict(
         common, ic_file="ic.hdf5", output_file="mixed.hdf5", t_end=spec["t_end"],
-        snapshot_prefix="mixed", reorder_every=3)), threads=2))
+        snapshot_prefix="mixed", reorder_every=3, log_every=1, log_file="mixed.csv")),
+        threads=2))
+    assert (tmp_path / "mixed.csv").read_text() == (tmp_path / "plain.csv").read_text()
     plain = snapshot_state(tmp_path / "plain.hdf5")
     mixed = snapshot_state(tmp_path / "mixed.hdf5")
     assert not np.array_equal(mixed["ParticleIDs"], plain["ParticleIDs"]), "nothing reordered"
