@@ -704,8 +704,8 @@ class Simulation:
         With ``Options.symmetric_steps`` each step's dt is made time-symmetric
         here (``step(dt)`` takes the dt it is given).  A run that would need
         more than ``max_steps`` steps at its first time step is refused before
-        it starts (e.g. gamma = 1e19: a sound speed that
-        makes the step 1e-12), and one that takes more stops there."""
+        it starts (e.g. gamma = 1e19: a sound speed that makes the step
+        1e-12), and one that takes more stops there."""
         self._activate()
         if t_end > self.time:
             dt = self.dt_next
@@ -742,13 +742,11 @@ class Simulation:
         target.  Trial steps neither accrete nor count (sphcore does the same)."""
         start = self.dt_next
         saved = [np.copy(a) for a in self._state_arrays()]
-        info = self.info
         for _ in range(self.options.symmetric_steps):
             trial = self._call(_api.sr_step if self._relativistic else _api.step, dt)
             for array, value in zip(self._state_arrays(), saved, strict=True):
                 array[...] = value
             dt = self._landing(0.5 * (start + trial.dt), target)
-        self.info = info
         return dt
 
     def _state_arrays(self) -> list[np.ndarray]:
