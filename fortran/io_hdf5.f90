@@ -133,13 +133,30 @@ module sph_io_hdf5
     module procedure param_add_real, param_add_integer, param_add_text, param_add_reals
   end interface param_add
 
-  !> Gas particles first .. first + count - 1 of a file.
+  !> Gas particles first .. first + count - 1 of a file (read), or the rows
+  !> first .. of a dataset of `total` rows written in parts, the first of
+  !> which `creates` the datasets (it may hold no rows).
   type :: particle_range_t
     integer :: first = 1
     integer :: count = 0
+    integer :: total = 0
+    logical :: creates = .true.
   end type particle_range_t
 
-  public :: read_snapshot, write_snapshot, param_add
+  !> A snapshot written in parts (begin_snapshot, add_snapshot_rows,
+  !> end_snapshot): the header, sinks and restart data with the first part,
+  !> then the gas rows of each part after the last, so that no process needs
+  !> to hold every particle at once.
+  type, public :: snapshot_writer_t
+    private
+    integer(hid_t) :: file_id = -1
+    character(len=:), allocatable :: path, temporary
+    integer :: total = 0, written = 0
+    logical :: relativistic = .false., has_restart_data = .false., has_potential = .false.
+  end type snapshot_writer_t
+
+  public :: read_snapshot, write_snapshot, param_add, begin_snapshot, add_snapshot_rows, &
+            end_snapshot
 
   !> Longest path handled (temporary names included).
   integer, parameter :: PATH_LEN = 4096
@@ -998,13 +1015,29 @@ contains
     type(snapshot_params_t), intent(in) :: params
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
-    character(len=:), allocatable :: temporary
-    integer(hid_t) :: file_id
-    integer :: err, res
+    type(snapshot_writer_t) :: writer
+    call begin_snapshot(writer, path, snap, params, snap%n, status, message)
+    if (status == SPH_OK) call end_snapshot(writer, status, message)
+  end subroutine write_snapshot
+
+  !> Start a snapshot of `total` gas particles under a temporary name: the
+  !> header, parameters, sinks and restart data of `first`, and its gas as
+  !> the first rows.  The other rows follow by add_snapshot_rows, in parts
+  !> holding the same fields; end_snapshot gives the file its name.  On an
+  !> error the temporary file is removed.
+  subroutine begin_snapshot(writer, path, first, params, total, status, message)
+    type(snapshot_writer_t), intent(out) :: writer
+    character(len=*), intent(in) :: path
+    type(snapshot_t), intent(in) :: first
+    type(snapshot_params_t), intent(in) :: params
+    integer, intent(in) :: total
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    integer :: err
 
     status = SPH_OK
     message = ''
-    call check_snapshot(snap, status, message)
+    call check_snapshot(first, status, message, total)
     if (status /= SPH_OK) return
     if (len_trim(path) == 0 .or. len_trim(path) > PATH_LEN - 32) then
       call set_error(status, message, SPH_ERR_INPUT, 'invalid snapshot path')
@@ -1012,34 +1045,104 @@ contains
     end if
     call open_library(status, message)
     if (status /= SPH_OK) return
-    temporary = temporary_name(trim(path))
-    call h5fcreate_f(temporary, H5F_ACC_TRUNC_F, file_id, err)
+    writer%path = trim(path)
+    writer%temporary = temporary_name(trim(path))
+    writer%total = total
+    writer%relativistic = first%relativistic
+    writer%has_restart_data = first%has_restart_data
+    writer%has_potential = allocated(first%potential)
+    call h5fcreate_f(writer%temporary, H5F_ACC_TRUNC_F, writer%file_id, err)
     if (err < 0) then
-      call set_error(status, message, SPH_ERR_INPUT, 'cannot create '//temporary// &
+      writer%file_id = -1
+      call set_error(status, message, SPH_ERR_INPUT, 'cannot create '//writer%temporary// &
                      ' (does the directory of '//trim(path)//' exist and is it writable?)')
       return
     end if
-    call write_contents(file_id, snap, params, status, message)
-    call h5fclose_f(file_id, err)
-    if (status == SPH_OK .and. err < 0) &
-      call set_error(status, message, SPH_ERR_INPUT, 'cannot close '//temporary)
-    if (status == SPH_OK) then
-      res = c_rename(temporary//c_null_char, trim(path)//c_null_char)
-      if (res /= 0) call set_error(status, message, SPH_ERR_INPUT, &
-                                   'cannot rename '//temporary//' to '//trim(path))
-    end if
-    if (status /= SPH_OK) then
-      res = c_remove(temporary//c_null_char)
-      if (index(message, temporary) == 0) message = 'writing '//trim(path)//': '//trim(message)
-    end if
-  end subroutine write_snapshot
+    call write_contents(writer%file_id, first, params, total, status, message)
+    writer%written = first%n
+    if (status /= SPH_OK) call abandon(writer, status, message)
+  end subroutine begin_snapshot
 
-  subroutine check_snapshot(snap, status, message)
+  !> The next part's gas rows (the fields begin_snapshot's part had).
+  subroutine add_snapshot_rows(writer, part, status, message)
+    type(snapshot_writer_t), intent(inout) :: writer
+    type(snapshot_t), intent(in) :: part
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    status = SPH_OK
+    message = ''
+    if (writer%file_id < 0) then
+      call set_error(status, message, SPH_ERR_INPUT, 'no snapshot begun')
+      return
+    end if
+    call check_snapshot(part, status, message, writer%total)
+    if (status == SPH_OK .and. (part%relativistic .neqv. writer%relativistic .or. &
+                                (part%has_restart_data .neqv. writer%has_restart_data) .or. &
+                                (allocated(part%potential) .neqv. writer%has_potential))) &
+      call set_error(status, message, SPH_ERR_INPUT, 'a part of the snapshot has other fields')
+    if (status == SPH_OK .and. writer%written + part%n > writer%total) &
+      call set_error(status, message, SPH_ERR_INPUT, 'more gas rows than the snapshot has')
+    if (status == SPH_OK) &
+      call write_gas(writer%file_id, part, particle_range_t(writer%written + 1, part%n, &
+                                                            writer%total, .false.), &
+                     status, message)
+    writer%written = writer%written + part%n
+    if (status /= SPH_OK) call abandon(writer, status, message)
+  end subroutine add_snapshot_rows
+
+  !> Close the snapshot and rename it to its path (all rows written).
+  subroutine end_snapshot(writer, status, message)
+    type(snapshot_writer_t), intent(inout) :: writer
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    integer :: err, res
+    status = SPH_OK
+    message = ''
+    if (writer%file_id < 0) then
+      call set_error(status, message, SPH_ERR_INPUT, 'no snapshot begun')
+      return
+    end if
+    if (writer%written /= writer%total) then
+      call set_error(status, message, SPH_ERR_INPUT, 'fewer gas rows than the snapshot has')
+      call abandon(writer, status, message)
+      return
+    end if
+    call h5fclose_f(writer%file_id, err)
+    writer%file_id = -1
+    if (err < 0) call set_error(status, message, SPH_ERR_INPUT, 'cannot close '// &
+                                writer%temporary)
+    if (status == SPH_OK) then
+      res = c_rename(writer%temporary//c_null_char, writer%path//c_null_char)
+      if (res /= 0) call set_error(status, message, SPH_ERR_INPUT, &
+                                   'cannot rename '//writer%temporary//' to '//writer%path)
+    end if
+    if (status /= SPH_OK) call abandon(writer, status, message)
+  end subroutine end_snapshot
+
+  !> After an error: close and remove the temporary file, and name the path
+  !> in the message.
+  subroutine abandon(writer, status, message)
+    type(snapshot_writer_t), intent(inout) :: writer
+    integer, intent(in) :: status
+    character(len=*), intent(inout) :: message
+    integer :: err, res
+    if (status == SPH_OK) return
+    if (writer%file_id >= 0) call h5fclose_f(writer%file_id, err)
+    writer%file_id = -1
+    res = c_remove(writer%temporary//c_null_char)
+    if (index(message, writer%temporary) == 0) &
+      message = 'writing '//writer%path//': '//trim(message)
+  end subroutine abandon
+
+  !> The arrays of a snapshot (or of one part of a snapshot of `total` gas
+  !> particles) have the shapes its counts say.
+  subroutine check_snapshot(snap, status, message, total)
     type(snapshot_t), intent(in) :: snap
     integer, intent(inout) :: status
     character(len=*), intent(inout) :: message
+    integer, intent(in) :: total
     logical :: ok
-    if (snap%ndim < 1 .or. snap%ndim > 3 .or. snap%n < 0 .or. snap%n + snap%ns < 1) then
+    if (snap%ndim < 1 .or. snap%ndim > 3 .or. snap%n < 0 .or. total + snap%ns < 1) then
       call set_error(status, message, SPH_ERR_INPUT, &
                      'snapshot needs 1 <= ndim <= 3 and at least one particle or sink')
       return
@@ -1071,23 +1174,22 @@ contains
                                  'snapshot arrays are missing or have the wrong shape')
   end subroutine check_snapshot
 
-  subroutine write_contents(file_id, snap, params, status, message)
+  !> Everything but the gas rows after the first part's (`total` gas
+  !> particles in all).
+  subroutine write_contents(file_id, snap, params, total, status, message)
     integer(hid_t), intent(in) :: file_id
     type(snapshot_t), intent(in) :: snap
     type(snapshot_params_t), intent(in) :: params
+    integer, intent(in) :: total
     integer, intent(inout) :: status
     character(len=*), intent(inout) :: message
     integer(hid_t) :: group
     integer(i8) :: counts(6)
-    real(dp), allocatable :: padded(:, :)
-    integer(i8), allocatable :: ids(:)
-    real(dp) :: d
-    integer :: err, k, a
+    integer :: err, k
 
     counts = 0
-    counts(1) = snap%n
+    counts(1) = total
     counts(6) = snap%ns
-    d = real(snap%ndim, dp)
 
     call create_group(file_id, 'Header', group, status, message)
     call put_reals_attribute(group, 'BoxSize', snap%box_size, status, message)
@@ -1136,65 +1238,7 @@ contains
     end do
     if (group >= 0) call h5gclose_f(group, err)
 
-    ! Unit exponents (length, mass, time) in D dimensions: a density is
-    ! mass per length^D, a pressure energy per length^D.
-    call create_group(file_id, 'PartType0', group, status, message)
-    allocate (padded(3, snap%n))
-    padded = 0.0_dp
-    padded(1:snap%ndim, :) = snap%x
-    call put_reals_2d(group, 'Coordinates', padded, [1.0_dp, 0.0_dp, 0.0_dp], &
-                      'Positions of the particles', status, message)
-    padded(1:snap%ndim, :) = snap%v
-    call put_reals_2d(group, 'Velocities', padded, [1.0_dp, 0.0_dp, -1.0_dp], &
-                      'Velocities of the particles', status, message)
-    call put_reals_1d(group, 'Masses', snap%mass, [0.0_dp, 1.0_dp, 0.0_dp], &
-                      'Masses of the particles', status, message)
-    call put_reals_1d(group, 'Density', snap%rho, [-d, 1.0_dp, 0.0_dp], &
-                      'SPH density', status, message)
-    call put_reals_1d(group, 'InternalEnergy', snap%u, [2.0_dp, 0.0_dp, -2.0_dp], &
-                      'Specific internal energy', status, message)
-    call put_reals_1d(group, 'SmoothingLength', snap%h, [1.0_dp, 0.0_dp, 0.0_dp], &
-                      'Smoothing length h (kernel support R h)', status, message)
-    call put_reals_1d(group, 'Pressure', snap%pressure, [2.0_dp - d, 1.0_dp, -2.0_dp], &
-                      'Pressure', status, message)
-    call put_reals_1d(group, 'ViscosityAlpha', snap%alpha, [0.0_dp, 0.0_dp, 0.0_dp], &
-                      'Artificial viscosity coefficient alpha', status, message)
-    if (allocated(snap%ids)) then
-      ids = snap%ids
-    else
-      ids = [(int(a, i8), a=1, snap%n)]
-    end if
-    call put_u64_1d(group, 'ParticleIDs', ids, status, message)
-    call put_i32_1d(group, 'IsBoundary', int(snap%frozen, i4), status, message)
-    if (allocated(snap%potential)) &
-      call put_reals_1d(group, 'Potentials', snap%potential, [2.0_dp, 0.0_dp, -2.0_dp], &
-                        'Gravitational potential per unit mass', status, message)
-    if (snap%has_restart_data) then
-      padded(1:snap%ndim, :) = snap%acc
-      call put_reals_2d(group, 'Acceleration', padded, [1.0_dp, 0.0_dp, -2.0_dp], &
-                        'Acceleration of the last force evaluation', status, message)
-      call put_reals_1d(group, 'InternalEnergyRate', snap%dudt, [2.0_dp, 0.0_dp, -3.0_dp], &
-                        'du/dt of the last force evaluation', status, message)
-      call put_reals_1d(group, 'VelocityDivergence', snap%divv, [0.0_dp, 0.0_dp, -1.0_dp], &
-                        'SPH velocity divergence of the last evaluation', status, message)
-      call put_reals_1d(group, 'GradHTerm', snap%omega, [0.0_dp, 0.0_dp, 0.0_dp], &
-                        'Omega, the grad-h correction factor', status, message)
-      call put_reals_1d(group, 'SoundSpeed', snap%sound_speed, [1.0_dp, 0.0_dp, -1.0_dp], &
-                        'Sound speed', status, message)
-      call put_reals_1d(group, 'ConductivityAlpha', snap%alpha_u, [0.0_dp, 0.0_dp, 0.0_dp], &
-                        'Artificial conductivity coefficient alpha_u', status, message)
-    end if
-    if (snap%relativistic) then
-      ! Per baryon in units of m0 c (momentum) and m0 c^2 (energy), c = 1.
-      padded(1:snap%ndim, :) = snap%momentum
-      call put_reals_2d(group, 'CanonicalMomentum', padded, [1.0_dp, 0.0_dp, -1.0_dp], &
-                        'Canonical momentum per baryon S = Lorentz factor w v '// &
-                        '(special-relativistic)', status, message)
-      call put_reals_1d(group, 'CanonicalEnergy', snap%energy, [2.0_dp, 0.0_dp, -2.0_dp], &
-                        'Canonical energy per baryon epsilon = v.S + (1 + u)/Lorentz factor '// &
-                        '(special-relativistic)', status, message)
-    end if
-    if (group >= 0) call h5gclose_f(group, err)
+    call write_gas(file_id, snap, particle_range_t(1, snap%n, total), status, message)
     if (snap%ns > 0) call write_sinks()
 
     if (snap%has_restart_data) then
@@ -1253,6 +1297,87 @@ contains
       if (group >= 0) call h5gclose_f(group, err)
     end subroutine write_sinks
   end subroutine write_contents
+
+  !> The gas rows of `snap` as rows rows%first .. of the PartType0 datasets
+  !> (created, with their attributes, for the first rows).
+  subroutine write_gas(file_id, snap, rows, status, message)
+    integer(hid_t), intent(in) :: file_id
+    type(snapshot_t), intent(in) :: snap
+    type(particle_range_t), intent(in) :: rows
+    integer, intent(inout) :: status
+    character(len=*), intent(inout) :: message
+    integer(hid_t) :: group
+    real(dp), allocatable :: padded(:, :)
+    integer(i8), allocatable :: ids(:)
+    real(dp) :: d
+    integer :: err, a
+
+    d = real(snap%ndim, dp)
+    ! Unit exponents (length, mass, time) in D dimensions: a density is
+    ! mass per length^D, a pressure energy per length^D.
+    if (rows%creates) then
+      call create_group(file_id, 'PartType0', group, status, message)
+    else
+      call open_group(file_id, 'PartType0', group, '', status, message)
+    end if
+    allocate (padded(3, snap%n))
+    padded = 0.0_dp
+    padded(1:snap%ndim, :) = snap%x
+    call put_reals_2d(group, 'Coordinates', padded, [1.0_dp, 0.0_dp, 0.0_dp], &
+                      'Positions of the particles', status, message, rows)
+    padded(1:snap%ndim, :) = snap%v
+    call put_reals_2d(group, 'Velocities', padded, [1.0_dp, 0.0_dp, -1.0_dp], &
+                      'Velocities of the particles', status, message, rows)
+    call put_reals_1d(group, 'Masses', snap%mass, [0.0_dp, 1.0_dp, 0.0_dp], &
+                      'Masses of the particles', status, message, rows)
+    call put_reals_1d(group, 'Density', snap%rho, [-d, 1.0_dp, 0.0_dp], &
+                      'SPH density', status, message, rows)
+    call put_reals_1d(group, 'InternalEnergy', snap%u, [2.0_dp, 0.0_dp, -2.0_dp], &
+                      'Specific internal energy', status, message, rows)
+    call put_reals_1d(group, 'SmoothingLength', snap%h, [1.0_dp, 0.0_dp, 0.0_dp], &
+                      'Smoothing length h (kernel support R h)', status, message, rows)
+    call put_reals_1d(group, 'Pressure', snap%pressure, [2.0_dp - d, 1.0_dp, -2.0_dp], &
+                      'Pressure', status, message, rows)
+    call put_reals_1d(group, 'ViscosityAlpha', snap%alpha, [0.0_dp, 0.0_dp, 0.0_dp], &
+                      'Artificial viscosity coefficient alpha', status, message, rows)
+    if (allocated(snap%ids)) then
+      ids = snap%ids
+    else
+      ids = [(int(rows%first - 1 + a, i8), a=1, snap%n)]
+    end if
+    call put_u64_1d(group, 'ParticleIDs', ids, status, message, rows)
+    call put_i32_1d(group, 'IsBoundary', int(snap%frozen, i4), status, message, rows)
+    if (allocated(snap%potential)) &
+      call put_reals_1d(group, 'Potentials', snap%potential, [2.0_dp, 0.0_dp, -2.0_dp], &
+                        'Gravitational potential per unit mass', status, message, rows)
+    if (snap%has_restart_data) then
+      padded(1:snap%ndim, :) = snap%acc
+      call put_reals_2d(group, 'Acceleration', padded, [1.0_dp, 0.0_dp, -2.0_dp], &
+                        'Acceleration of the last force evaluation', status, message, rows)
+      call put_reals_1d(group, 'InternalEnergyRate', snap%dudt, [2.0_dp, 0.0_dp, -3.0_dp], &
+                        'du/dt of the last force evaluation', status, message, rows)
+      call put_reals_1d(group, 'VelocityDivergence', snap%divv, [0.0_dp, 0.0_dp, -1.0_dp], &
+                        'SPH velocity divergence of the last evaluation', status, message, &
+                        rows)
+      call put_reals_1d(group, 'GradHTerm', snap%omega, [0.0_dp, 0.0_dp, 0.0_dp], &
+                        'Omega, the grad-h correction factor', status, message, rows)
+      call put_reals_1d(group, 'SoundSpeed', snap%sound_speed, [1.0_dp, 0.0_dp, -1.0_dp], &
+                        'Sound speed', status, message, rows)
+      call put_reals_1d(group, 'ConductivityAlpha', snap%alpha_u, [0.0_dp, 0.0_dp, 0.0_dp], &
+                        'Artificial conductivity coefficient alpha_u', status, message, rows)
+    end if
+    if (snap%relativistic) then
+      ! Per baryon in units of m0 c (momentum) and m0 c^2 (energy), c = 1.
+      padded(1:snap%ndim, :) = snap%momentum
+      call put_reals_2d(group, 'CanonicalMomentum', padded, [1.0_dp, 0.0_dp, -1.0_dp], &
+                        'Canonical momentum per baryon S = Lorentz factor w v '// &
+                        '(special-relativistic)', status, message, rows)
+      call put_reals_1d(group, 'CanonicalEnergy', snap%energy, [2.0_dp, 0.0_dp, -2.0_dp], &
+                        'Canonical energy per baryon epsilon = v.S + (1 + u)/Lorentz factor '// &
+                        '(special-relativistic)', status, message, rows)
+    end if
+    if (group >= 0) call h5gclose_f(group, err)
+  end subroutine write_gas
 
   subroutine create_group(loc, name, group, status, message)
     integer(hid_t), intent(in) :: loc
@@ -1403,8 +1528,12 @@ contains
   !> Create dataset `name` with Fortran-order dims and write it, with
   !> SWIFT's unit attributes when `units` (exponents of length, mass and
   !> time) is given.
+  !> Dataset `name` of the values at buf (shape dims) with its unit and
+  !> description attributes.  With `rows`, the values are the rows
+  !> rows%first .. (the last axis) of a dataset of rows%total rows: the first
+  !> part creates it (and its attributes), a later part writes into it.
   subroutine put_dataset(loc, name, file_type, mem_type, dims, buf, status, message, units, &
-                         description)
+                         description, rows)
     integer(hid_t), intent(in) :: loc, file_type, mem_type
     character(len=*), intent(in) :: name
     integer(hsize_t), intent(in) :: dims(:)
@@ -1413,28 +1542,70 @@ contains
     character(len=*), intent(inout) :: message
     real(dp), intent(in), optional :: units(3)
     character(len=*), intent(in), optional :: description
+    type(particle_range_t), intent(in), optional :: rows
     integer(hid_t) :: space, dset
-    integer :: err, err_close
+    integer(hsize_t) :: file_dims(size(dims)), offset(size(dims))
+    integer :: err, err_close, last
     real(dp) :: exponents(3)
+    logical :: create
     if (status /= SPH_OK) return
     exponents = 0.0_dp
     if (present(units)) exponents = units
-    call h5screate_simple_f(size(dims), dims, space, err)
-    if (err >= 0) then
-      call h5dcreate_f(loc, name, file_type, space, dset, err)
+    last = size(dims)
+    file_dims = dims
+    offset = 0
+    create = .true.
+    if (present(rows)) then
+      file_dims(last) = int(rows%total, hsize_t)
+      offset(last) = int(rows%first - 1, hsize_t)
+      create = rows%creates
+    end if
+    if (create) then
+      call h5screate_simple_f(size(file_dims), file_dims, space, err)
       if (err >= 0) then
-        call h5dwrite_f(dset, mem_type, buf, err)
-        if (err >= 0) call put_unit_attributes(dset, exponents, status, message)
-        if (err >= 0 .and. present(description)) &
-          call put_text_attribute(dset, 'Description', description, status, message)
-        call h5dclose_f(dset, err_close)
-        if (err_close < 0) err = err_close
+        call h5dcreate_f(loc, name, file_type, space, dset, err)
+        call h5sclose_f(space, err_close)
       end if
-      call h5sclose_f(space, err_close)
+    else
+      call h5dopen_f(loc, name, dset, err)
+    end if
+    if (err >= 0) then
+      call write_rows(dset, mem_type, dims, file_dims, offset, buf, err)
+      if (err >= 0 .and. create) call put_unit_attributes(dset, exponents, status, message)
+      if (err >= 0 .and. create .and. present(description)) &
+        call put_text_attribute(dset, 'Description', description, status, message)
+      call h5dclose_f(dset, err_close)
+      if (err_close < 0) err = err_close
     end if
     if (err < 0) call set_error(status, message, SPH_ERR_INPUT, &
                                 'cannot write dataset PartType0/'//name)
   end subroutine put_dataset
+
+  !> The values at buf (shape dims) into the open dataset (shape file_dims)
+  !> at offset: the whole dataset, a hyperslab of it, or nothing for no rows.
+  subroutine write_rows(dset, mem_type, dims, file_dims, offset, buf, err)
+    integer(hid_t), intent(in) :: dset, mem_type
+    integer(hsize_t), intent(in) :: dims(:), file_dims(:), offset(:)
+    type(c_ptr), intent(in) :: buf
+    integer, intent(out) :: err
+    integer(hid_t) :: file_space, memory_space
+    integer :: err_close
+    err = 0
+    if (any(dims == 0)) return
+    if (all(dims == file_dims)) then
+      call h5dwrite_f(dset, mem_type, buf, err)
+      return
+    end if
+    call h5dget_space_f(dset, file_space, err)
+    if (err < 0) return
+    call h5sselect_hyperslab_f(file_space, H5S_SELECT_SET_F, offset, dims, err)
+    if (err >= 0) call h5screate_simple_f(size(dims), dims, memory_space, err)
+    if (err >= 0) then
+      call h5dwrite_f(dset, mem_type, buf, err, memory_space, file_space)
+      call h5sclose_f(memory_space, err_close)
+    end if
+    call h5sclose_f(file_space, err_close)
+  end subroutine write_rows
 
   !> The attributes by which SWIFT (and swiftsimio) give a field its unit:
   !> the exponents of the base units and the conversion to cgs (1 here).
@@ -1458,50 +1629,54 @@ contains
       status, message)
   end subroutine put_unit_attributes
 
-  subroutine put_reals_1d(loc, name, values, units, description, status, message)
+  subroutine put_reals_1d(loc, name, values, units, description, status, message, rows)
     integer(hid_t), intent(in) :: loc
     character(len=*), intent(in) :: name, description
     real(dp), intent(in), target, contiguous :: values(:)
     real(dp), intent(in) :: units(3)
     integer, intent(inout) :: status
     character(len=*), intent(inout) :: message
+    type(particle_range_t), intent(in), optional :: rows
     call put_dataset(loc, name, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, &
                      [int(size(values), hsize_t)], c_loc(values), status, message, units, &
-                     description)
+                     description, rows)
   end subroutine put_reals_1d
 
-  subroutine put_reals_2d(loc, name, values, units, description, status, message)
+  subroutine put_reals_2d(loc, name, values, units, description, status, message, rows)
     integer(hid_t), intent(in) :: loc
     character(len=*), intent(in) :: name, description
     real(dp), intent(in), target, contiguous :: values(:, :)
     real(dp), intent(in) :: units(3)
     integer, intent(inout) :: status
     character(len=*), intent(inout) :: message
+    type(particle_range_t), intent(in), optional :: rows
     call put_dataset(loc, name, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, &
                      int(shape(values), hsize_t), c_loc(values), status, message, units, &
-                     description)
+                     description, rows)
   end subroutine put_reals_2d
 
-  subroutine put_u64_1d(loc, name, values, status, message)
+  subroutine put_u64_1d(loc, name, values, status, message, rows)
     integer(hid_t), intent(in) :: loc
     character(len=*), intent(in) :: name
     integer(i8), intent(in), target, contiguous :: values(:)
     integer, intent(inout) :: status
     character(len=*), intent(inout) :: message
+    type(particle_range_t), intent(in), optional :: rows
     call put_dataset(loc, name, H5T_STD_U64LE, h5kind_to_type(i8, H5_INTEGER_KIND), &
                      [int(size(values), hsize_t)], c_loc(values), status, message, &
-                     description='Unique particle identifiers')
+                     description='Unique particle identifiers', rows=rows)
   end subroutine put_u64_1d
 
-  subroutine put_i32_1d(loc, name, values, status, message)
+  subroutine put_i32_1d(loc, name, values, status, message, rows)
     integer(hid_t), intent(in) :: loc
     character(len=*), intent(in) :: name
     integer(i4), intent(in), target, contiguous :: values(:)
     integer, intent(inout) :: status
     character(len=*), intent(inout) :: message
+    type(particle_range_t), intent(in), optional :: rows
     call put_dataset(loc, name, H5T_STD_I32LE, h5kind_to_type(i4, H5_INTEGER_KIND), &
                      [int(size(values), hsize_t)], c_loc(values), status, message, &
-                     description='1 for frozen boundary particles, 0 for gas')
+                     description='1 for frozen boundary particles, 0 for gas', rows=rows)
   end subroutine put_i32_1d
 
   !> `dir/.name.tmpPID` for `dir/name`, as sphbench/snapshot.py names it.

@@ -84,7 +84,7 @@ module sph_mpi_domain
   !> drift must lie within the reach, or the step is redone.
   real(dp), parameter :: iterate_allowance = 1.1_dp
 
-  public :: domain_start, balance, migrate, build_halo, drop_halo, gather_state, &
+  public :: domain_start, balance, migrate, build_halo, drop_halo, share_to_root, &
             reduce_step_info, global_max, global_min, global_sum, global_sum_int
 
 contains
@@ -799,59 +799,41 @@ contains
     self%comm_seconds = self%comm_seconds + (MPI_Wtime() - started)
   end subroutine domain_sum
 
-  !> All particles on rank 0 (`whole`), in the order of their IDs; other
-  !> ranks leave `whole` as it is.  Only the owned particles are sent.
-  subroutine gather_state(dom, snap, whole)
+  !> Rank `source`'s owned particles to rank 0, into `part` there (the
+  !> fields of `snap`, arrays of exactly `part%n`; rank 0's own for source
+  !> 0): a snapshot is written rank by rank, so that rank 0 holds one other
+  !> rank's share at a time.  Called by every rank for each source in turn.
+  subroutine share_to_root(dom, snap, source, part)
     type(domain_t), intent(inout) :: dom
     type(snapshot_t), intent(in) :: snap
-    type(snapshot_t), intent(inout) :: whole
-    integer, allocatable :: counts(:), displs(:), order(:), all_order(:)
-    real(dp), allocatable :: sendbuf(:, :), recvbuf(:, :)
-    integer(i8), allocatable :: ids(:)
-    integer :: width, owned, total, r, k
+    integer, intent(in) :: source
+    type(snapshot_t), intent(inout) :: part
+    real(dp), allocatable :: buffer(:, :)
+    integer :: width, count(1), k
 
+    ! Outside the per-step communication totals, as the gathers before it.
+    if (dom%rank /= source .and. dom%rank /= 0) return
+    if (source == 0) then
+      part = snap
+      call resize_particles(part, dom%owned, dom%owned, exact=.true.)
+      return
+    end if
     width = field_count(snap)
-    owned = dom%owned
-    allocate (counts(0:dom%ranks - 1), displs(0:dom%ranks - 1), order(owned))
-    order = [(k, k=1, owned)]
-    allocate (sendbuf(width, owned))
-    call pack_particles(snap, order, sendbuf)
-    call MPI_Gather(owned*width, 1, MPI_INTEGER, counts, 1, MPI_INTEGER, 0, dom%comm)
-    total = 0
-    if (dom%rank == 0) then
-      displs(0) = 0
-      do r = 1, dom%ranks - 1
-        displs(r) = displs(r - 1) + counts(r - 1)
-      end do
-      total = sum(counts)/width
+    if (dom%rank == source) then
+      allocate (buffer(width, dom%owned))
+      call pack_particles(snap, [(k, k=1, dom%owned)], buffer)
+      count(1) = dom%owned
+      call MPI_Send(count, 1, MPI_INTEGER, 0, source, dom%comm)
+      call MPI_Send(buffer, width*dom%owned, MPI_DOUBLE_PRECISION, 0, source, dom%comm)
+    else
+      call MPI_Recv(count, 1, MPI_INTEGER, source, source, dom%comm, MPI_STATUS_IGNORE)
+      allocate (buffer(width, count(1)))
+      call MPI_Recv(buffer, width*count(1), MPI_DOUBLE_PRECISION, source, source, dom%comm, &
+                    MPI_STATUS_IGNORE)
+      call resize_particles(part, count(1), 0, exact=.true.)
+      call unpack_particles(buffer, part, 1)
     end if
-    allocate (recvbuf(width, max(total, 1)))
-    call MPI_Gatherv(sendbuf, owned*width, MPI_DOUBLE_PRECISION, recvbuf, counts, displs, &
-                     MPI_DOUBLE_PRECISION, 0, dom%comm)
-    if (dom%rank /= 0) return
-    allocate (ids(total), all_order(total))
-    ids = nint(recvbuf(ID_FIELD + 3*dom%ndim, 1:total), i8)
-    all_order = [(k, k=1, total)]
-    call merge_sort(total, ids, all_order)
-    recvbuf(:, 1:total) = recvbuf(:, all_order)
-    ! The writer wants arrays of exactly n (fewer after an accretion).
-    call resize_particles(whole, total, 0, exact=.true.)
-    call unpack_particles(recvbuf, whole, 1)
-    ! Every rank holds all the sinks, the same bits.
-    whole%ns = snap%ns
-    if (snap%ns > 0) then
-      whole%sink_x = snap%sink_x
-      whole%sink_v = snap%sink_v
-      whole%sink_acc = snap%sink_acc
-      whole%sink_spin = snap%sink_spin
-      whole%sink_torque = snap%sink_torque
-      whole%sink_mass = snap%sink_mass
-      whole%sink_radius = snap%sink_radius
-      whole%sink_softening = snap%sink_softening
-      whole%sink_potential = snap%sink_potential
-      whole%sink_ids = snap%sink_ids
-    end if
-  end subroutine gather_state
+  end subroutine share_to_root
 
   ! ------------------------------------------------------------------ helpers
 

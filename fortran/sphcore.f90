@@ -754,14 +754,15 @@ program sphcore
   use sph_driver, only: driver_configure, driver_derivatives, driver_step, &
                         driver_sr_derivatives, driver_sr_step, driver_sr_rates, driver_accrete
   use sph_io_hdf5, only: snapshot_t, snapshot_params_t, restart_data_t, read_snapshot, &
-                         write_snapshot
+                         write_snapshot, snapshot_writer_t, begin_snapshot, add_snapshot_rows, &
+                         end_snapshot
   use sphcore_setup, only: run_parameters_t, read_parameters, make_options, &
                            output_parameters, run_signature, signature_changes, PATH_LEN
   use sph_ordering, only: morton_order
   use mpi_f08, only: MPI_Init, MPI_Finalize, MPI_Initialized, MPI_Abort, MPI_COMM_WORLD, &
                      MPI_Wtime
   use sph_mpi_domain, only: domain_t, domain_start, balance, migrate, build_halo, drop_halo, &
-                            gather_state, global_max, global_min, global_sum, &
+                            share_to_root, global_max, global_min, global_sum, &
                             global_sum_int, reduce_step_info
   use sph_exact_sum, only: exact_sum_t, exact_add, exact_value
   !$ use omp_lib, only: omp_get_max_threads
@@ -781,13 +782,11 @@ program sphcore
 
   type(run_parameters_t) :: par
   type(sph_options_t) :: opt
-  type(snapshot_t), target :: snap
+  type(snapshot_t) :: snap
   !> MPI: the decomposition over the ranks; with more than one rank
-  !> (`distributed`) snap holds this rank's particles, and rank 0 gathers
-  !> all of them into `whole` (in ID order) for logs and snapshots.
+  !> (`distributed`) snap holds this rank's particles, and rank 0 writes
+  !> the snapshots from every rank's in turn.
   type(domain_t) :: dom
-  type(snapshot_t), target :: whole
-  type(snapshot_t), pointer :: view
   logical :: distributed
   !> Started by an MPI launcher (mpirun, srun, ...): MPI is initialised.
   logical :: launched
@@ -807,6 +806,8 @@ program sphcore
   !> Gas particles in the initial-conditions file (n: this rank's share), and
   !> how many of them are frozen.
   integer :: n_file, frozen_count
+  !> Gas particles that the steps update (not frozen), at the end.
+  integer :: updated
   !> The exact sums of the logged totals (9 totals, then 9 counts of terms
   !> that were not finite), filled by add_terms and read by gas_totals.
   type(exact_sum_t) :: gas_sums(18)
@@ -967,13 +968,12 @@ program sphcore
       ' MPI rank(s)'
   end if
   if (distributed) then
-    ! Rank 0 keeps the header fields for the gathered state; each rank holds
-    ! its share of the file's particles, then the key ranges are balanced.
+    ! Each rank holds its share of the file's particles, then the key ranges
+    ! are balanced.
     ! One process refuses an empty file in its first evaluation; a rank
     ! without particles is normal here, so the whole file is checked now.
     if (n_file < 1 .and. ns < 1) call die(EXIT_USAGE, 'initial conditions '//trim(par%ic_file)// &
                                      ': need at least one particle or sink')
-    if (dom%rank == 0) whole = snap
     dom%owned = snap%n
     call balance(dom, opt, snap, 1.0_dp)
     n = snap%n
@@ -1135,7 +1135,8 @@ program sphcore
   call save_state(trim(par%output_file))
   if (logging) close (log_unit)
   if (distributed) call report_domain()
-  call gathered_view()
+  updated = count(snap%frozen(1:snap%n) == 0)
+  if (distributed) updated = global_sum_int(dom, updated)
   if (dom%rank /= 0) then
     call MPI_Finalize()
     stop
@@ -1154,7 +1155,7 @@ program sphcore
       limit_count(LIMIT_OUTPUT), ', t_end ', limit_count(LIMIT_END)
   end if
   if (wall > 0.0_dp) write (output_unit, '(a,es10.3)') 'sphcore: particle updates per second ', &
-    real(count(view%frozen == 0), dp)*real(sum(limit_count), dp)/wall
+    real(updated, dp)*real(sum(limit_count), dp)/wall
   write (output_unit, '(a)') 'sphcore: wrote '//trim(par%output_file)
   if (launched) call MPI_Finalize()
 
@@ -1198,14 +1199,6 @@ contains
     end do
   end function launched_by_mpi
 
-  !> `view`: all particles, on rank 0 gathered from every rank (in ID order)
-  !> when distributed (a collective call); otherwise this process's own.
-  subroutine gathered_view()
-    view => snap
-    if (.not. distributed) return
-    call gather_state(dom, snap, whole)
-    if (dom%rank == 0) view => whole
-  end subroutine gathered_view
   !> The core's initial evaluation or its step of length dt on this rank's
   !> particles and their halo, redone from a copy with a thicker halo when
   !> the ranks find it was too thin; then the halo is dropped and the time-
@@ -1431,21 +1424,44 @@ contains
   end subroutine require_directory
 
   !> The state as a snapshot file (atomically: temporary name, then rename).
+  !> Distributed, rank 0 writes the file (a collective call): its own
+  !> particles with the header, then each other rank's in turn
+  !> (share_to_root), so that it never holds the whole set.  The rows are in
+  !> the ranks' order; ParticleIDs say which particle is which.
   subroutine save_state(path)
     character(len=*), intent(in) :: path
     type(snapshot_params_t) :: params
-    call gathered_view()
-    if (dom%rank /= 0) return
-    view%time = time
-    view%box_size = par%upper - par%lower
-    view%restart = restart_data_t(steps=int(steps, i8), dt_courant=info%dt_courant, &
+    type(snapshot_writer_t) :: writer
+    type(snapshot_t) :: part
+    integer :: source, total
+    snap%time = time
+    snap%box_size = par%upper - par%lower
+    snap%restart = restart_data_t(steps=int(steps, i8), dt_courant=info%dt_courant, &
                                   dt_force=info%dt_force, next_output=next_output, &
                                   next_snapshot=next_snapshot, initial_energy=energy0, &
                                   dt_gravity=info%dt_gravity, &
                                   potential_energy=info%potential_energy, &
                                   absorbed=absorbed, signature=run_signature(par))
-    call output_parameters(par, steps, params)
-    call write_snapshot(path, view, params, status, message)
+    if (.not. distributed) then
+      call output_parameters(par, steps, params)
+      call write_snapshot(path, snap, params, status, message)
+      if (status /= SPH_OK) call die(EXIT_RUN_FAILED, message, alone=.true.)
+      return
+    end if
+    total = global_sum_int(dom, dom%owned)
+    if (dom%rank == 0) call output_parameters(par, steps, params)
+    do source = 0, dom%ranks - 1
+      call share_to_root(dom, snap, source, part)
+      if (dom%rank /= 0) cycle
+      if (source == 0) then
+        call begin_snapshot(writer, path, part, params, total, status, message)
+      else
+        call add_snapshot_rows(writer, part, status, message)
+      end if
+      if (status /= SPH_OK) call die(EXIT_RUN_FAILED, message, alone=.true.)
+    end do
+    if (dom%rank /= 0) return
+    call end_snapshot(writer, status, message)
     if (status /= SPH_OK) call die(EXIT_RUN_FAILED, message, alone=.true.)
   end subroutine save_state
 

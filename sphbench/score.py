@@ -122,6 +122,13 @@ def read_state(path: str | os.PathLike, options, dim: int) -> SnapshotState:
             raise SnapshotError(f"{path} is {ndim}-D, the case was asked in {dim}-D")
         time = float(_attribute(header, "Time", path))
         fields = {name: gas[name][...] for name in gas}
+        # Rows in ParticleID order: a code may write them in any order (sphcore
+        # on several ranks writes rank by rank, `reorder_every` reorders), and
+        # the metrics' sums should not depend on it.
+        if "ParticleIDs" in fields:
+            order = np.argsort(fields["ParticleIDs"], kind="stable")
+            fields = {name: values[order] if len(values) == len(order) else values
+                      for name, values in fields.items()}
         for ours, swift in SWIFT_NAMES.items():
             if ours not in fields and swift in fields:
                 fields[ours] = fields[swift]

@@ -63,6 +63,24 @@ def test_score_of_a_sphcore_snapshot_equals_the_python_run(tmp_path):
     assert scored["passed"] and len(scored["gates"]) == 3
 
 
+def test_rows_in_another_order_score_the_same(tmp_path):
+    """The rows are taken in ParticleID order, so a file whose rows are
+    permuted (sphcore on several ranks writes them rank by rank) scores to
+    the same metrics, bit for bit."""
+    case = load_case("sedov_3d")
+    run = run_case(case, 3, resolution=12, overrides={"t_end": 0.02}, out_dir=tmp_path,
+                   threads=1)
+    permuted = tmp_path / "permuted.h5"
+    shutil.copy(tmp_path / "snapshot_final.h5", permuted)
+    with h5py.File(permuted, "a") as f:
+        gas = f["PartType0"]
+        order = np.random.default_rng(5).permutation(len(gas["ParticleIDs"]))
+        for name in gas:
+            gas[name][...] = gas[name][...][order]
+    scored = score(case, permuted, 3, resolution=12, overrides={"t_end": 0.02})
+    assert scored["metrics"] == run["metrics"]
+
+
 def test_units_are_taken_from_the_file(tmp_path):
     """A snapshot in other units (/Units as SWIFT writes them) scores as the
     same run in the case's: here lengths in units of 2 cm, masses of 3 g,
