@@ -1069,12 +1069,7 @@ contains
     type(snapshot_t), intent(in) :: part
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
-    status = SPH_OK
-    message = ''
-    if (writer%file_id < 0) then
-      call set_error(status, message, SPH_ERR_INPUT, 'no snapshot begun')
-      return
-    end if
+    if (.not. begun(writer, status, message)) return
     call check_snapshot(part, status, message, writer%total)
     if (status == SPH_OK .and. (part%relativistic .neqv. writer%relativistic .or. &
                                 (part%has_restart_data .neqv. writer%has_restart_data) .or. &
@@ -1096,12 +1091,7 @@ contains
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     integer :: err, res
-    status = SPH_OK
-    message = ''
-    if (writer%file_id < 0) then
-      call set_error(status, message, SPH_ERR_INPUT, 'no snapshot begun')
-      return
-    end if
+    if (.not. begun(writer, status, message)) return
     if (writer%written /= writer%total) then
       call set_error(status, message, SPH_ERR_INPUT, 'fewer gas rows than the snapshot has')
       call abandon(writer, status, message)
@@ -1118,6 +1108,17 @@ contains
     end if
     if (status /= SPH_OK) call abandon(writer, status, message)
   end subroutine end_snapshot
+
+  !> Whether begin_snapshot opened the writer (status SPH_OK), else an error.
+  logical function begun(writer, status, message)
+    type(snapshot_writer_t), intent(in) :: writer
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    status = SPH_OK
+    message = ''
+    begun = writer%file_id >= 0
+    if (.not. begun) call set_error(status, message, SPH_ERR_INPUT, 'no snapshot begun')
+  end function begun
 
   !> After an error: close and remove the temporary file, and name the path
   !> in the message.
