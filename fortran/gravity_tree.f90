@@ -64,6 +64,8 @@ module sph_gravity_tree
   type :: pair_buffer_t
     integer :: far_count = 0, near_count = 0
     integer, allocatable :: far(:, :), near(:, :)
+    !> A node the walk had to open but whose children are not held (0: none).
+    integer :: missing = 0
   end type pair_buffer_t
 
   !> Source particles of one leaf's direct sums, gathered contiguously, and
@@ -89,6 +91,10 @@ module sph_gravity_tree
   !> so that nothing is reallocated while N stays the same.
   type, public :: gravity_tree_t
     integer :: n = 0, node_count = 0, level_count = 0
+    !> Particles of the whole set (the task split depends on it alone).
+    integer :: total = 0
+    !> Whether any particle of the whole set has a zeta / Omega term.
+    logical :: zeta_terms = .false.
     ! Particles in tree order (slot k holds particle order(k)).
     integer, allocatable :: order(:)
     integer(i8), allocatable :: keys(:)
@@ -97,6 +103,14 @@ module sph_gravity_tree
     ! Nodes in breadth-first order: parents before children, levels contiguous.
     integer, allocatable :: first(:), count(:), child_first(:), child_count(:), parent(:)
     integer, allocatable :: level_start(:)       !< nodes of level l: level_start(l) ..
+    !> Each node's level and Morton prefix (its key's leading 3 level bits):
+    !> nodes in breadth-first order are sorted by (level, prefix).
+    integer, allocatable :: level(:)
+    integer(i8), allocatable :: prefix(:)
+    !> Whether a node's children (internal) or particles (leaf) are here: a
+    !> process's tree holds only the parts of other processes' nodes that
+    !> its walk opens (sph_gravity_mpi); every node of a whole tree.
+    logical, allocatable :: held(:)
     real(dp), allocatable :: moments(:, :)       !< M, z(3), Q(6)
     real(dp), allocatable :: radius(:), reach(:)
     real(dp), allocatable :: field(:, :)         !< C0, C1(3), C2(6), C3(10)
@@ -115,18 +129,24 @@ module sph_gravity_tree
   end type gravity_tree_t
 
   public :: compute_gravity
+  ! The parts of compute_gravity, for a tree over several processes
+  ! (sph_gravity_let, sph_gravity_mpi).
+  public :: bounding_cube, gravity_keys, build_forest, allocate_particles, ensure_nodes, &
+            combine_children, distance2, mark_relevant, evaluate_tree, task_threshold
 
   !> Largest number of particles in a leaf: measured fastest among 6-32 (1e5
   !> particles, uniform and Plummer spheres, theta 0.5; 12 took 1.1-1.25 times
   !> as long, 6 1.6 times).
-  integer, parameter :: leaf_size = 24
+  integer, parameter, public :: leaf_size = 24
   !> Morton bits per axis (3 x 21 = 63 bits).
-  integer, parameter :: key_bits = 21
-  !> Tasks of the parallel walk: a fixed number, so the split and the lists
-  !> do not depend on the thread count.
-  integer, parameter :: target_tasks = 512
+  integer, parameter, public :: key_bits = 21
+  !> The walk's tasks split only nodes of more than 1/target_tasks of the
+  !> whole set, and of more than task_floor particles (so that small sets
+  !> still get parallel tasks): the split and the lists depend on the set
+  !> alone, not on the thread count.
+  integer, parameter :: target_tasks = 512, task_floor = 8*leaf_size
   !> Components of the moments and of the local field.
-  integer, parameter :: M_MASS = 1, M_CENTRE = 2, M_QUAD = 5, NMOMENTS = 10
+  integer, parameter, public :: M_MASS = 1, M_CENTRE = 2, M_QUAD = 5, NMOMENTS = 10
   integer, parameter :: NFIELD = 20
 
 contains
@@ -151,6 +171,7 @@ contains
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     logical, intent(in), optional :: wanted(:)
+    real(dp) :: lower(3), side
 
     status = SPH_OK
     message = ''
@@ -173,20 +194,16 @@ contains
         return
       end if
     end if
-    call allocate_particles(tree, n, status, message)
+    call bounding_cube(n, x, lower, side, status, message)
     if (status /= SPH_OK) return
-    call sort_particles(tree, n, x, status, message)
+    call build_forest(tree, settings, n, x, mass, softening, zeta_over_omega, lower, side, &
+                      [0], [0_i8], status, message)
     if (status /= SPH_OK) return
-    call gather_particles(tree, settings, n, x, mass, softening, zeta_over_omega)
-    call build_nodes(tree, status, message)
+    tree%total = n
+    tree%zeta_terms = any(zeta_over_omega(1:n) /= 0.0_dp)
+    call mark_wanted(tree, wanted)
+    call evaluate_tree(tree, settings, acc, potential, status, message)
     if (status /= SPH_OK) return
-    call node_moments(tree)
-    call mark_relevant(tree, wanted)
-    call walk(tree, settings%opening_angle, status, message)
-    if (status /= SPH_OK) return
-    call multipole_fields(tree)
-    call pass_fields_down(tree)
-    call leaf_fields(tree, settings, acc, potential)
     stats%nodes = tree%node_count
     stats%leaves = count(tree%child_count(1:tree%node_count) == 0)
     stats%multipole_interactions = int(tree%far_start(tree%node_count + 1) - 1, i8)/2
@@ -205,7 +222,7 @@ contains
     message = ''
     tree%n = n
     if (allocated(tree%order)) then
-      if (size(tree%order) == n) return
+      if (size(tree%order) >= n) return
       deallocate (tree%order, tree%keys, tree%sort_buffer, tree%px, tree%py, tree%pz, &
                   tree%pmass, tree%psoft, tree%preach, tree%pzeta, tree%pwanted)
     end if
@@ -218,18 +235,16 @@ contains
     end if
   end subroutine allocate_particles
 
-  !> Morton keys over the bounding cube and the sorted order (key, then
-  !> position, then index: the same order for any order in memory).
-  subroutine sort_particles(tree, n, x, status, message)
-    type(gravity_tree_t), intent(inout) :: tree
+  !> The cube of the keys: the lowest corner and the largest extent of the
+  !> particles (min and max are exact, so processes that reduce their parts
+  !> get the same cube as one process with the whole set).
+  subroutine bounding_cube(n, x, lower, side, status, message)
     integer, intent(in) :: n
     real(dp), intent(in) :: x(:, :)
+    real(dp), intent(out) :: lower(3), side
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
-    real(dp) :: lower(3), side, scale, cells
-    integer :: a, axis
-    integer(i8) :: cell(3)
-
+    integer :: axis
     status = SPH_OK
     message = ''
     if (.not. all(ieee_is_finite(x(1:3, 1:n)))) then
@@ -241,6 +256,16 @@ contains
       lower(axis) = minval(x(axis, 1:n))
       side = max(side, maxval(x(axis, 1:n)) - lower(axis))
     end do
+  end subroutine bounding_cube
+
+  !> Morton keys of x (3, n) over the cube (lower, side): 21 bits per axis.
+  subroutine gravity_keys(n, x, lower, side, keys)
+    integer, intent(in) :: n
+    real(dp), intent(in) :: x(:, :), lower(3), side
+    integer(i8), intent(out) :: keys(:)
+    real(dp) :: scale, cells
+    integer :: a, axis
+    integer(i8) :: cell(3)
     cells = 2.0_dp**key_bits
     scale = 0.0_dp
     if (side > 0.0_dp) scale = cells/side
@@ -249,13 +274,73 @@ contains
       do axis = 1, 3
         cell(axis) = int(min((x(axis, a) - lower(axis))*scale, cells - 1.0_dp), i8)
       end do
-      tree%keys(a) = ior(spread_bits(cell(1)), ior(ishft(spread_bits(cell(2)), 1), &
-                                                   ishft(spread_bits(cell(3)), 2)))
-      tree%order(a) = a
+      keys(a) = ior(spread_bits(cell(1)), ior(ishft(spread_bits(cell(2)), 1), &
+                                              ishft(spread_bits(cell(3)), 2)))
     end do
     !$omp end parallel do
-    call merge_sort(n, tree%keys, x, tree%order, tree%sort_buffer)
-  end subroutine sort_particles
+  end subroutine gravity_keys
+
+  !> The tree of the particles under the given roots: nodes (level, Morton
+  !> prefix) sorted by key, which together hold every particle (one root,
+  !> level 0 and prefix 0, for a whole tree; a process's top cells for
+  !> sph_gravity_mpi).  Keys over the cube (lower, side); the particles
+  !> sorted by (key, position, ids or else index), so the order does not
+  !> depend on the order in memory.  Every node is held; the moments are
+  !> computed.  Leaves tree%total and tree%zeta_terms to the caller.
+  subroutine build_forest(tree, settings, n, x, mass, softening, zeta_over_omega, lower, side, &
+                          root_level, root_prefix, status, message, ids)
+    type(gravity_tree_t), intent(inout) :: tree
+    type(gravity_settings_t), intent(in) :: settings
+    integer, intent(in) :: n
+    real(dp), intent(in) :: x(:, :), mass(:), softening(:), zeta_over_omega(:), lower(3), side
+    integer, intent(in) :: root_level(:)
+    integer(i8), intent(in) :: root_prefix(:)
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    integer(i8), intent(in), optional :: ids(:)
+    integer, allocatable :: root_first(:), root_count(:)
+    integer :: k, r, next
+    call allocate_particles(tree, n, status, message)
+    if (status /= SPH_OK) return
+    if (.not. all(ieee_is_finite(x(1:3, 1:n)))) then
+      call set_error(status, message, SPH_ERR_STATE, 'gravity: a position is not finite')
+      return
+    end if
+    call gravity_keys(n, x, lower, side, tree%keys)
+    do k = 1, n
+      tree%order(k) = k
+    end do
+    if (present(ids)) then
+      call merge_sort(n, tree%keys, x, tree%order, tree%sort_buffer, ids)
+    else
+      call merge_sort(n, tree%keys, x, tree%order, tree%sort_buffer)
+    end if
+    call gather_particles(tree, settings, n, x, mass, softening, zeta_over_omega)
+    ! Each root's slots: the keys under its prefix (roots in key order).
+    allocate (root_first(size(root_level)), root_count(size(root_level)))
+    next = 1
+    do r = 1, size(root_level)
+      root_first(r) = next
+      do while (next <= n)
+        if (ishft(tree%keys(tree%order(next)), -3*(key_bits - root_level(r))) /= &
+            root_prefix(r)) exit
+        next = next + 1
+      end do
+      root_count(r) = next - root_first(r)
+      if (root_count(r) == 0) then
+        call set_error(status, message, SPH_ERR_STATE, 'gravity: a top cell holds no particle')
+        return
+      end if
+    end do
+    if (next /= n + 1) then
+      call set_error(status, message, SPH_ERR_STATE, &
+                     'gravity: a particle lies in none of the top cells')
+      return
+    end if
+    call build_nodes(tree, root_level, root_prefix, root_first, root_count, status, message)
+    if (status /= SPH_OK) return
+    call node_moments(tree)
+  end subroutine build_forest
 
   !> The 21 low bits of v moved to bits 0, 3, 6, ... (Morton interleave).
   pure integer(i8) function spread_bits(v) result(w)
@@ -268,12 +353,14 @@ contains
     w = iand(ior(w, ishft(w, 2)), int(z'1249249249249249', i8))
   end function spread_bits
 
-  !> Stable bottom-up merge sort of order(1:n) by (key, x, y, z, index).
-  subroutine merge_sort(n, keys, x, order, buffer)
+  !> Stable bottom-up merge sort of order(1:n) by (key, x, y, z, ids or
+  !> else index).
+  subroutine merge_sort(n, keys, x, order, buffer, ids)
     integer, intent(in) :: n
     integer(i8), intent(in) :: keys(:)
     real(dp), intent(in) :: x(:, :)
     integer, intent(inout) :: order(:), buffer(:)
+    integer(i8), intent(in), optional :: ids(:)
     integer :: width, first, middle, last, left, right, k
     width = 1
     do while (width < n)
@@ -319,7 +406,11 @@ contains
           return
         end if
       end do
-      before = a < b
+      if (present(ids)) then
+        before = ids(a) < ids(b)
+      else
+        before = a < b
+      end if
     end function before
   end subroutine merge_sort
 
@@ -345,68 +436,112 @@ contains
     !$omp end parallel do
   end subroutine gather_particles
 
-  !> Nodes breadth-first: node 1 holds every slot; a node of more than
-  !> leaf_size particles gets one child per non-empty octant of the next
-  !> key level (contiguous slot ranges, since the keys are sorted).
-  subroutine build_nodes(tree, status, message)
+  !> Nodes breadth-first from the roots (in key order, slot ranges given):
+  !> a node of more than leaf_size particles gets one child per non-empty
+  !> octant of the next key level (contiguous slot ranges, since the keys are
+  !> sorted).  Level by level, the children of the last level merged with
+  !> the roots of this one by their first slot: each level is in prefix
+  !> order, and a node's children are contiguous.
+  subroutine build_nodes(tree, root_level, root_prefix, root_first, root_count, status, message)
     type(gravity_tree_t), intent(inout) :: tree
+    integer, intent(in) :: root_level(:), root_first(:), root_count(:)
+    integer(i8), intent(in) :: root_prefix(:)
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
-    integer :: node, level, octant, shift, lo, hi, k, child_start, capacity, levels
-    integer, allocatable :: node_level(:)
+    integer :: node, level, octant, shift, hi, k, child_start, capacity, last_level
+    integer :: parents_first, parents_last, fresh, r, c, roots_left
+    ! Children of the last level before they are merged: first, count, prefix, parent.
+    integer, allocatable :: child_first(:), child_count(:), child_parent(:)
+    integer(i8), allocatable :: child_prefix(:)
 
     status = SPH_OK
     message = ''
-    capacity = max(16, 2*(tree%n/leaf_size) + 16)
+    capacity = max(16, 2*(tree%n/leaf_size) + 16 + 2*size(root_level))
     call ensure_nodes(tree, capacity, status, message)
     if (status /= SPH_OK) return
-    allocate (node_level(size(tree%first)))
-    tree%node_count = 1
-    tree%first(1) = 1
-    tree%count(1) = tree%n
-    tree%parent(1) = 0
-    node_level(1) = 0
-    node = 0
-    do while (node < tree%node_count)
-      node = node + 1
-      level = node_level(node)
-      tree%child_first(node) = tree%node_count + 1
-      tree%child_count(node) = 0
-      if (tree%count(node) <= leaf_size .or. level >= key_bits) cycle
-      ! Octant digit of this level: key bits 3 (key_bits - level - 1) + (0..2).
-      shift = 3*(key_bits - level - 1)
-      lo = tree%first(node)
-      child_start = lo
-      do octant = 0, 7
-        ! The slots of this octant end before the first key whose digit exceeds it.
-        hi = tree%first(node) + tree%count(node) - 1
-        k = upper_bound(child_start, hi, shift, octant)
-        if (k > child_start) then
-          if (tree%node_count + 1 > size(tree%first)) then
-            call grow_nodes()
-            if (status /= SPH_OK) return
-          end if
-          tree%node_count = tree%node_count + 1
-          tree%first(tree%node_count) = child_start
-          tree%count(tree%node_count) = k - child_start
-          tree%parent(tree%node_count) = node
-          node_level(tree%node_count) = level + 1
-          tree%child_count(node) = tree%child_count(node) + 1
-          child_start = k
-        end if
-      end do
-    end do
-    ! Levels are contiguous in breadth-first order.
-    levels = node_level(tree%node_count) + 1
-    tree%level_count = levels
     if (allocated(tree%level_start)) deallocate (tree%level_start)
-    allocate (tree%level_start(0:levels))
-    tree%level_start = tree%node_count + 1
-    do k = tree%node_count, 1, -1
-      tree%level_start(node_level(k)) = k
+    allocate (tree%level_start(0:key_bits + 1))
+    allocate (child_first(64), child_count(64), child_parent(64), child_prefix(64))
+    tree%node_count = 0
+    parents_first = 1
+    parents_last = 0
+    roots_left = size(root_level)
+    last_level = -1
+    do level = 0, key_bits
+      tree%level_start(level) = tree%node_count + 1
+      ! The children of the nodes of the last level.
+      fresh = 0
+      do node = parents_first, parents_last
+        if (tree%count(node) <= leaf_size .or. level - 1 >= key_bits) cycle
+        ! Octant digit of the parent's level: key bits 3 (key_bits - level) + (0..2).
+        shift = 3*(key_bits - level)
+        child_start = tree%first(node)
+        hi = tree%first(node) + tree%count(node) - 1
+        do octant = 0, 7
+          ! The slots of this octant end before the first key whose digit exceeds it.
+          k = upper_bound(child_start, hi, shift, octant)
+          if (k > child_start) then
+            if (fresh == size(child_first)) call grow_children()
+            fresh = fresh + 1
+            child_first(fresh) = child_start
+            child_count(fresh) = k - child_start
+            child_prefix(fresh) = ior(ishft(tree%prefix(node), 3), int(octant, i8))
+            child_parent(fresh) = node
+            child_start = k
+          end if
+        end do
+      end do
+      ! Merge them with the roots of this level, by first slot.
+      c = 1
+      do r = 1, size(root_level)
+        if (root_level(r) /= level) cycle
+        do while (c <= fresh)
+          if (child_first(c) > root_first(r)) exit
+          call add_node(child_first(c), child_count(c), child_prefix(c), child_parent(c))
+          if (status /= SPH_OK) return
+          c = c + 1
+        end do
+        call add_node(root_first(r), root_count(r), root_prefix(r), 0)
+        if (status /= SPH_OK) return
+        roots_left = roots_left - 1
+      end do
+      do while (c <= fresh)
+        call add_node(child_first(c), child_count(c), child_prefix(c), child_parent(c))
+        if (status /= SPH_OK) return
+        c = c + 1
+      end do
+      parents_first = tree%level_start(level)
+      parents_last = tree%node_count
+      if (parents_last >= parents_first) last_level = level
+      if (parents_last < parents_first .and. roots_left == 0) exit
     end do
+    tree%level_count = last_level + 1
+    tree%level_start(tree%level_count:) = tree%node_count + 1
+    tree%held(1:tree%node_count) = .true.
 
   contains
+
+    !> A node at this level, and its place among its parent's children.
+    subroutine add_node(first, count, prefix, parent)
+      integer, intent(in) :: first, count, parent
+      integer(i8), intent(in) :: prefix
+      if (tree%node_count + 1 > size(tree%first)) then
+        call ensure_nodes(tree, 2*size(tree%first), status, message)
+        if (status /= SPH_OK) return
+      end if
+      tree%node_count = tree%node_count + 1
+      tree%first(tree%node_count) = first
+      tree%count(tree%node_count) = count
+      tree%prefix(tree%node_count) = prefix
+      tree%level(tree%node_count) = level
+      tree%parent(tree%node_count) = parent
+      tree%child_first(tree%node_count) = 0
+      tree%child_count(tree%node_count) = 0
+      if (parent > 0) then
+        if (tree%child_count(parent) == 0) tree%child_first(parent) = tree%node_count
+        tree%child_count(parent) = tree%child_count(parent) + 1
+      end if
+    end subroutine add_node
 
     !> First slot in lo..hi whose octant digit is above `digit` (hi + 1 if none).
     integer function upper_bound(lo, hi, shift, digit) result(k)
@@ -425,14 +560,22 @@ contains
       k = left
     end function upper_bound
 
-    subroutine grow_nodes()
-      integer, allocatable :: level_copy(:)
-      call ensure_nodes(tree, 2*size(tree%first), status, message)
-      if (status /= SPH_OK) return
-      allocate (level_copy(size(tree%first)))
-      level_copy(1:size(node_level)) = node_level
-      call move_alloc(level_copy, node_level)
-    end subroutine grow_nodes
+    subroutine grow_children()
+      integer, allocatable :: copy(:)
+      integer(i8), allocatable :: copy8(:)
+      allocate (copy(2*fresh))
+      copy(1:fresh) = child_first(1:fresh)
+      call move_alloc(copy, child_first)
+      allocate (copy(2*fresh))
+      copy(1:fresh) = child_count(1:fresh)
+      call move_alloc(copy, child_count)
+      allocate (copy(2*fresh))
+      copy(1:fresh) = child_parent(1:fresh)
+      call move_alloc(copy, child_parent)
+      allocate (copy8(2*fresh))
+      copy8(1:fresh) = child_prefix(1:fresh)
+      call move_alloc(copy8, child_prefix)
+    end subroutine grow_children
   end subroutine build_nodes
 
   !> Room for `capacity` nodes, keeping the first node_count.
@@ -453,6 +596,9 @@ contains
     call grow_int(tree%child_first)
     call grow_int(tree%child_count)
     call grow_int(tree%parent)
+    call grow_int(tree%level)
+    call grow_int8(tree%prefix)
+    call grow_logical(tree%held)
     call grow_real2(tree%moments, NMOMENTS)
     call grow_real2(tree%field, NFIELD)
     call grow_real(tree%radius)
@@ -477,6 +623,20 @@ contains
       if (allocated(array) .and. keep > 0) copy(1:keep) = array(1:keep)
       call move_alloc(copy, array)
     end subroutine grow_real
+    subroutine grow_int8(array)
+      integer(i8), allocatable, intent(inout) :: array(:)
+      integer(i8), allocatable :: copy(:)
+      allocate (copy(capacity))
+      if (allocated(array) .and. keep > 0) copy(1:keep) = array(1:keep)
+      call move_alloc(copy, array)
+    end subroutine grow_int8
+    subroutine grow_logical(array)
+      logical, allocatable, intent(inout) :: array(:)
+      logical, allocatable :: copy(:)
+      allocate (copy(capacity))
+      if (allocated(array) .and. keep > 0) copy(1:keep) = array(1:keep)
+      call move_alloc(copy, array)
+    end subroutine grow_logical
     subroutine grow_real2(array, rows)
       real(dp), allocatable, intent(inout) :: array(:, :)
       integer, intent(in) :: rows
@@ -491,10 +651,10 @@ contains
   !> every node, deepest level first (children before parents).
   subroutine node_moments(tree)
     type(gravity_tree_t), intent(inout) :: tree
-    integer :: level, node, k, c
+    integer :: level, node, k
     real(dp) :: m, z(3), d(3), q(6), r2, reach
     do level = tree%level_count - 1, 0, -1
-      !$omp parallel do schedule(dynamic, 16) private(k, c, m, z, d, q, r2, reach)
+      !$omp parallel do schedule(dynamic, 16) private(k, m, z, d, q, r2, reach)
       do node = tree%level_start(level), tree%level_start(level + 1) - 1
         if (tree%child_count(node) == 0) then
           m = 0.0_dp
@@ -511,26 +671,13 @@ contains
                                    d(3)*d(3)]
           end do
         else
-          m = 0.0_dp
-          z = 0.0_dp
-          do c = tree%child_first(node), tree%child_first(node) + tree%child_count(node) - 1
-            m = m + tree%moments(M_MASS, c)
-            z = z + tree%moments(M_MASS, c)*tree%moments(M_CENTRE:M_CENTRE + 2, c)
-          end do
-          z = z/m
-          ! Parallel axes: Q = sum_c [Q_c + M_c d_c d_c^T], d_c = z_c - z.
-          q = 0.0_dp
-          do c = tree%child_first(node), tree%child_first(node) + tree%child_count(node) - 1
-            d = tree%moments(M_CENTRE:M_CENTRE + 2, c) - z
-            q = q + tree%moments(M_QUAD:M_QUAD + 5, c) + tree%moments(M_MASS, c)* &
-                [d(1)*d(1), d(1)*d(2), d(1)*d(3), d(2)*d(2), d(2)*d(3), d(3)*d(3)]
-          end do
+          call combine_children(tree, node, m, z, q)
         end if
         ! The exact radius about z and the largest softening reach.
         r2 = 0.0_dp
         reach = 0.0_dp
         do k = tree%first(node), tree%first(node) + tree%count(node) - 1
-          r2 = max(r2, (tree%px(k) - z(1))**2 + (tree%py(k) - z(2))**2 + (tree%pz(k) - z(3))**2)
+          r2 = max(r2, distance2(tree, k, z))
           reach = max(reach, tree%preach(k))
         end do
         tree%moments(M_MASS, node) = m
@@ -543,30 +690,75 @@ contains
     end do
   end subroutine node_moments
 
-  !> tree%relevant: the nodes holding a wanted particle (children before
-  !> parents); every node without `wanted`.
-  subroutine mark_relevant(tree, wanted)
+  !> Mass, centre of mass and second moment of an internal node from those
+  !> of its children, in child order.
+  pure subroutine combine_children(tree, node, m, z, q)
+    type(gravity_tree_t), intent(in) :: tree
+    integer, intent(in) :: node
+    real(dp), intent(out) :: m, z(3), q(6)
+    real(dp) :: d(3)
+    integer :: c
+    m = 0.0_dp
+    z = 0.0_dp
+    do c = tree%child_first(node), tree%child_first(node) + tree%child_count(node) - 1
+      m = m + tree%moments(M_MASS, c)
+      z = z + tree%moments(M_MASS, c)*tree%moments(M_CENTRE:M_CENTRE + 2, c)
+    end do
+    z = z/m
+    ! Parallel axes: Q = sum_c [Q_c + M_c d_c d_c^T], d_c = z_c - z.
+    q = 0.0_dp
+    do c = tree%child_first(node), tree%child_first(node) + tree%child_count(node) - 1
+      d = tree%moments(M_CENTRE:M_CENTRE + 2, c) - z
+      q = q + tree%moments(M_QUAD:M_QUAD + 5, c) + tree%moments(M_MASS, c)* &
+          [d(1)*d(1), d(1)*d(2), d(1)*d(3), d(2)*d(2), d(2)*d(3), d(3)*d(3)]
+    end do
+  end subroutine combine_children
+
+  !> Squared distance of slot k from the point z (a node's radius is the
+  !> largest over its particles, in any order: processes reduce their parts).
+  pure real(dp) function distance2(tree, k, z)
+    type(gravity_tree_t), intent(in) :: tree
+    integer, intent(in) :: k
+    real(dp), intent(in) :: z(3)
+    distance2 = (tree%px(k) - z(1))**2 + (tree%py(k) - z(2))**2 + (tree%pz(k) - z(3))**2
+  end function distance2
+
+  !> tree%pwanted from `wanted` (every slot without it), then tree%relevant.
+  subroutine mark_wanted(tree, wanted)
     type(gravity_tree_t), intent(inout) :: tree
     logical, intent(in), optional :: wanted(:)
-    integer :: level, node, k
+    integer :: k
+    if (present(wanted)) then
+      !$omp parallel do schedule(static)
+      do k = 1, tree%n
+        tree%pwanted(k) = wanted(tree%order(k))
+      end do
+      !$omp end parallel do
+    else
+      tree%pwanted(1:tree%n) = .true.
+    end if
+    call mark_relevant(tree)
+  end subroutine mark_wanted
+
+  !> tree%relevant: the held nodes holding a slot where tree%pwanted holds
+  !> (children before parents).
+  subroutine mark_relevant(tree)
+    type(gravity_tree_t), intent(inout) :: tree
+    integer :: level, node
     if (allocated(tree%relevant)) then
       if (size(tree%relevant) < tree%node_count) deallocate (tree%relevant)
     end if
     if (.not. allocated(tree%relevant)) allocate (tree%relevant(size(tree%first)))
-    if (.not. present(wanted)) then
-      tree%pwanted(1:tree%n) = .true.
+    if (all(tree%pwanted(1:tree%n)) .and. all(tree%held(1:tree%node_count))) then
       tree%relevant(1:tree%node_count) = .true.
       return
     end if
-    !$omp parallel do schedule(static)
-    do k = 1, tree%n
-      tree%pwanted(k) = wanted(tree%order(k))
-    end do
-    !$omp end parallel do
     do level = tree%level_count - 1, 0, -1
       !$omp parallel do schedule(static)
       do node = tree%level_start(level), tree%level_start(level + 1) - 1
-        if (tree%child_count(node) == 0) then
+        if (.not. tree%held(node)) then
+          tree%relevant(node) = .false.
+        else if (tree%child_count(node) == 0) then
           tree%relevant(node) = any(tree%pwanted(tree%first(node): &
                                                  tree%first(node) + tree%count(node) - 1))
         else
@@ -579,33 +771,100 @@ contains
     end do
   end subroutine mark_relevant
 
+  !> The field of every slot where tree%pwanted holds (acc and potential
+  !> indexed by tree%order; the others zero) from a tree whose nodes,
+  !> moments, tree%total and tree%zeta_terms are set: the walk, the
+  !> multipole fields, their passage down the tree and the leaves' sums.
+  subroutine evaluate_tree(tree, settings, acc, potential, status, message)
+    type(gravity_tree_t), intent(inout) :: tree
+    type(gravity_settings_t), intent(in) :: settings
+    real(dp), intent(out) :: acc(:, :), potential(:)
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    call walk(tree, settings%opening_angle, status, message)
+    if (status /= SPH_OK) return
+    call check_sources(tree, status, message)
+    if (status /= SPH_OK) return
+    call multipole_fields(tree)
+    call pass_fields_down(tree)
+    call leaf_fields(tree, settings, acc, potential)
+  end subroutine evaluate_tree
+
+  !> Every leaf whose particles a wanted field sums directly must hold them.
+  subroutine check_sources(tree, status, message)
+    type(gravity_tree_t), intent(in) :: tree
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    integer :: node, j, absent
+    status = SPH_OK
+    message = ''
+    absent = 0
+    !$omp parallel do schedule(static) private(j) reduction(max:absent)
+    do node = 1, tree%node_count
+      if (tree%child_count(node) /= 0 .or. .not. tree%relevant(node)) cycle
+      do j = tree%near_start(node), tree%near_start(node + 1) - 1
+        if (.not. tree%held(abs(tree%near_list(j)))) absent = max(absent, abs(tree%near_list(j)))
+      end do
+    end do
+    !$omp end parallel do
+    if (absent /= 0) call missing_node(tree, absent, status, message)
+  end subroutine check_sources
+
+  !> The error of a walk that needs a node another process did not send
+  !> (a flaw of the selection in sph_gravity_mpi, never of the input).
+  subroutine missing_node(tree, node, status, message)
+    type(gravity_tree_t), intent(in) :: tree
+    integer, intent(in) :: node
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    character(len=64) :: where
+    write (where, '(a, i0, a, i0)') 'level ', tree%level(node), ', prefix ', tree%prefix(node)
+    call set_error(status, message, SPH_ERR_STATE, 'gravity: the walk needs the contents of '// &
+                   'a node that its process does not hold ('//trim(where)//')')
+  end subroutine missing_node
+
   ! ------------------------------------------------------------------ walk
 
-  !> The symmetric dual tree walk from (root, root): a fixed set of tasks
-  !> expanded breadth-first, then each task walked in parallel into the
+  !> The walk's first tasks split the nodes of more than this many particles
+  !> of a set of `total`: every process holds these nodes (sph_gravity_mpi).
+  pure integer function task_threshold(total)
+    integer, intent(in) :: total
+    task_threshold = max(task_floor, total/target_tasks)
+  end function task_threshold
+
+  !> The symmetric dual tree walk from (root, root): tasks expanded
+  !> breadth-first while the node they split holds more than a fixed share
+  !> of the whole set (so the split depends on the set alone, not on the
+  !> thread count nor on which process walks: the nodes it splits are the top
+  !> nodes every process holds), then each task walked in parallel into the
   !> buffer of its thread; the pairs are then sorted into per-node rows in
-  !> task order (the same for any thread count).
+  !> task order.
   subroutine walk(tree, theta, status, message)
     type(gravity_tree_t), intent(inout) :: tree
     real(dp), intent(in) :: theta
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
-    integer :: ntasks, task, thread, threads, t, k, a, b, far_total, near_total, stat
+    integer :: ntasks, task, thread, threads, t, k, a, b, far_total, near_total, stat, threshold
     integer, allocatable :: next(:, :)
-    integer :: nnext
+    integer :: nnext, missing
+    logical :: expanded
     type(pair_buffer_t) :: prefix
     type(pair_buffer_t), allocatable :: buffers(:)
 
     status = SPH_OK
     message = ''
+    threshold = task_threshold(tree%total)
     ! Breadth-first expansion of the first tasks; what they resolve on the
-    ! way goes to `prefix`.
+    ! way goes to `prefix`, the tasks that split no node above the threshold
+    ! stay as they are.
     if (allocated(tree%tasks)) deallocate (tree%tasks)
     allocate (tree%tasks(2, 1))
     tree%tasks(:, 1) = [1, 1]
     ntasks = 1
     call reset_buffer(prefix)
-    do while (ntasks > 0 .and. ntasks < target_tasks)
+    expanded = .true.
+    do while (expanded)
+      expanded = .false.
       ! A self task has at most 36 child tasks, a pair at most 8.
       allocate (next(2, 36*ntasks))
       nnext = 0
@@ -615,6 +874,10 @@ contains
       call move_alloc(next, tree%tasks)
       ntasks = nnext
     end do
+    if (prefix%missing /= 0) then
+      call missing_node(tree, prefix%missing, status, message)
+      return
+    end if
 
     if (allocated(tree%task_thread)) deallocate (tree%task_thread, tree%task_far, tree%task_near)
     allocate (tree%task_thread(max(ntasks, 1)), tree%task_far(2, max(ntasks, 1)), &
@@ -684,25 +947,39 @@ contains
       call fill_near(buffers(t), tree%task_near(1, task), tree%task_near(2, task))
     end do
     call move_alloc(buffers, tree%buffers)
+    missing = 0
+    do t = lbound(tree%buffers, 1), ubound(tree%buffers, 1)
+      missing = max(missing, tree%buffers(t)%missing)
+    end do
+    if (missing /= 0) call missing_node(tree, missing, status, message)
 
   contains
 
     !> One step of the walk on a task (a, b): its child tasks go to `next`,
-    !> a resolved pair to `prefix`.
+    !> a resolved pair to `prefix`; a task that would split a node at or
+    !> below the threshold goes to `next` unchanged.
     subroutine expand(a, b)
       integer, intent(in) :: a, b
       integer :: i, j, split, other
+      ! No wanted field sums a pair of two nodes without wanted particles (the
+      ! other tasks expand as they would without them).
+      if (.not. (tree%relevant(a) .or. tree%relevant(b))) return
       if (a == b) then
         if (tree%child_count(a) == 0) then
           call add_near(prefix, a, a, .true.)
-          return
-        end if
-        do i = tree%child_first(a), tree%child_first(a) + tree%child_count(a) - 1
-          do j = i, tree%child_first(a) + tree%child_count(a) - 1
-            nnext = nnext + 1
-            next(:, nnext) = [i, j]
+        else if (tree%count(a) <= threshold) then
+          call keep(a, b)
+        else if (.not. tree%held(a)) then
+          prefix%missing = a
+        else
+          expanded = .true.
+          do i = tree%child_first(a), tree%child_first(a) + tree%child_count(a) - 1
+            do j = i, tree%child_first(a) + tree%child_count(a) - 1
+              nnext = nnext + 1
+              next(:, nnext) = [i, j]
+            end do
           end do
-        end do
+        end if
         return
       end if
       if (accept(tree, theta, a, b)) then
@@ -711,12 +988,25 @@ contains
         call add_near(prefix, a, b, needs_softening(tree, a, b))
       else
         call choose_split(tree, a, b, split, other)
-        do i = tree%child_first(split), tree%child_first(split) + tree%child_count(split) - 1
-          nnext = nnext + 1
-          next(:, nnext) = [i, other]
-        end do
+        if (tree%count(split) <= threshold) then
+          call keep(a, b)
+        else if (.not. tree%held(split)) then
+          prefix%missing = split
+        else
+          expanded = .true.
+          do i = tree%child_first(split), tree%child_first(split) + tree%child_count(split) - 1
+            nnext = nnext + 1
+            next(:, nnext) = [i, other]
+          end do
+        end if
       end if
     end subroutine expand
+
+    subroutine keep(a, b)
+      integer, intent(in) :: a, b
+      nnext = nnext + 1
+      next(:, nnext) = [a, b]
+    end subroutine keep
 
     subroutine count_pairs(buffer, far_first, far_last, near_first, near_last)
       type(pair_buffer_t), intent(in) :: buffer
@@ -801,6 +1091,10 @@ contains
           call add_near(buffer, a, a, .true.)
           cycle
         end if
+        if (.not. tree%held(a)) then
+          buffer%missing = a
+          cycle
+        end if
         do i = tree%child_first(a), tree%child_first(a) + tree%child_count(a) - 1
           do j = i, tree%child_first(a) + tree%child_count(a) - 1
             call push(i, j)
@@ -812,6 +1106,10 @@ contains
         call add_near(buffer, a, b, needs_softening(tree, a, b))
       else
         call choose_split(tree, a, b, split, other)
+        if (.not. tree%held(split)) then
+          buffer%missing = split
+          cycle
+        end if
         do i = tree%child_first(split), tree%child_first(split) + tree%child_count(split) - 1
           call push(i, other)
         end do
@@ -883,6 +1181,7 @@ contains
     type(pair_buffer_t), intent(inout) :: buffer
     buffer%far_count = 0
     buffer%near_count = 0
+    buffer%missing = 0
     if (.not. allocated(buffer%far)) allocate (buffer%far(2, 4096), buffer%near(2, 4096))
   end subroutine reset_buffer
 
@@ -1083,13 +1382,17 @@ contains
     sigma = kernel_normalisation(settings%kernel, 3)
     support = kernel_support(settings%kernel)
     call softened_shapes(settings%kernel, 0.0_dp, self_potential, self_force)
-    ! The correction terms, for every pair when any particle has them (so that
-    ! each pair's force stays antisymmetric).
-    zeta_terms = any(tree%pzeta(1:tree%n) /= 0.0_dp)
-    if (.not. all(tree%pwanted(1:tree%n))) then
-      acc(:, 1:tree%n) = 0.0_dp
-      potential(1:tree%n) = 0.0_dp
-    end if
+    ! The correction terms, for every pair when any particle of the whole set
+    ! has them (so that each pair's force stays antisymmetric).
+    zeta_terms = tree%zeta_terms
+    !$omp parallel do schedule(static)
+    do k = 1, tree%n
+      if (.not. tree%pwanted(k)) then
+        acc(:, tree%order(k)) = 0.0_dp
+        potential(tree%order(k)) = 0.0_dp
+      end if
+    end do
+    !$omp end parallel do
     !$omp parallel default(shared) &
     !$omp private(i, k, j, s, c, c2s, c3s, c3ss, g, phi, far_sources, near_sources)
     !$omp do schedule(dynamic, 16)
