@@ -524,7 +524,7 @@ contains
     real(dp) :: a11, a21, a31, a12, a22, a32, a13, a23, a33
     real(dp) :: g11, g21, g31, g12, g22, g32, g13, g23, g33
     real(dp) :: slope_a1, slope_a2, slope_a3, slope_b1, slope_b2, slope_b3
-    real(dp) :: along_a, along_b, ratio_ab, limiter, v_visc
+    real(dp) :: along_a, along_b, limiter, v_visc
     logical :: limited
     integer :: k, sb
     a11 = dvdx_a(1, 1); a21 = dvdx_a(2, 1); a31 = dvdx_a(3, 1)
@@ -563,16 +563,17 @@ contains
       slope_b3 = ((0.0_dp + g31*s1) + g32*s2) + g33*s3
       along_a = ((0.0_dp + slope_a1*s1) + slope_a2*s2) + slope_a3*s3
       along_b = ((0.0_dp + slope_b1*s1) + slope_b2*s2) + slope_b3*s3
-      ! The limiter of the limited pairs (along_a along_b > 0).  Vectorised,
-      ! it is computed for every pair and then selected (-fno-trapping-math
-      ! lets the compiler divide before it selects), so every pair gets
-      ! operands that raise no floating-point exception: a non-zero divisor,
-      ! a ratio in [0, 1e100].  For the limited pairs, whose ratio is positive
-      ! (and far below 1e100), neither changes a bit.
+      ! The van Leer limiter 4 r / (1 + r)^2, r = along_a / along_b, of the
+      ! limited pairs (along_a along_b > 0), written 4 ab / (a + b)^2.
+      ! Vectorised, it is computed for every pair and then selected
+      ! (-fno-trapping-math lets the compiler divide before it selects, and
+      ! drop a selection that only guards the divisor of a discarded lane),
+      ! so the divisor itself is non-zero in every lane: (a + b)^2 + tiny,
+      ! which for a limited pair ((a + b)^2 >= 4ab > 0) is (a + b)^2 unless
+      ! it is subnormal.
       limited = along_a*along_b > 0.0_dp
-      ratio_ab = along_a/merge(along_b, 1.0_dp, along_b /= 0.0_dp)
-      ratio_ab = min(max(ratio_ab, 0.0_dp), 1.0e100_dp)
-      limiter = merge(min(1.0_dp, 4.0_dp*ratio_ab/(1.0_dp + ratio_ab)**2), 0.0_dp, limited)
+      limiter = merge(min(1.0_dp, 4.0_dp*(along_a*along_b)/((along_a + along_b)**2 &
+                                                             + tiny(1.0_dp))), 0.0_dp, limited)
       v_visc = ((0.0_dp + (slope_a1 + slope_b1)*e1) + (slope_a2 + slope_b2)*e2) &
                + (slope_a3 + slope_b3)*e3
       v_visc = vdotr - 0.5_dp*limiter*v_visc
