@@ -24,6 +24,8 @@ module sph_mpi_domain
   use sph_exact_sum, only: exact_sum_t, exact_normalise, EXACT_DIGITS
   use sph_io_hdf5, only: snapshot_t
   use sph_ordering, only: morton_keys_in, merge_sort
+  use sph_gravity_tree, only: gravity_settings_t
+  use sph_gravity_mpi, only: distributed_gravity_t, distributed_gravity
   implicit none
   private
 
@@ -60,12 +62,14 @@ module sph_mpi_domain
     ! rank, steps, steps redone for a thin halo, seconds in communication.
     integer(i8) :: halo_received = 0, bytes_sent = 0, steps = 0, redone = 0, balancings = 0
     real(dp) :: comm_seconds = 0.0_dp
+    !> The distributed self-gravity tree.
+    type(distributed_gravity_t) :: gravity
   contains
     procedure :: frame => domain_frame
     procedure :: exchange_values => domain_exchange_values
     procedure :: agree => domain_agree
     procedure :: any_process => domain_any
-    procedure :: gather_sources => domain_gather_sources
+    procedure :: self_gravity => domain_self_gravity
     procedure :: sum_over_processes => domain_sum
   end type domain_t
 
@@ -693,87 +697,27 @@ contains
     end subroutine name_by_id
   end subroutine domain_agree
 
-  !> Self-gravity's sources of every rank's first `count` (owned) particles
-  !> on every rank, in the order of their IDs (so that the whole set, and
-  !> with it the tree, does not depend on the decomposition): each rank then
-  !> builds the tree of the whole set and evaluates its own particles.  The
-  !> arrays keep their capacity between steps.
-  subroutine domain_gather_sources(self, count, x, mass, softening, zeta, status, message)
+  !> Self-gravity of every rank's first `count` (owned) particles from the
+  !> distributed tree of the whole set (sph_gravity_mpi): the same bits as
+  !> one process.  Its communication counts with the domain's.
+  subroutine domain_self_gravity(self, settings, count, x, mass, softening, zeta, acc, &
+                                 potential, status, message)
     class(domain_t), intent(inout) :: self
+    type(gravity_settings_t), intent(in) :: settings
     integer, intent(in) :: count
     real(dp), intent(in) :: x(:, :), mass(:), softening(:), zeta(:)
+    real(dp), intent(inout) :: acc(:, :), potential(:)
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
-    integer, parameter :: width = 7
-    integer, allocatable :: counts(:), displs(:), order(:), place(:)
-    real(dp), allocatable :: sendbuf(:, :), recvbuf(:, :)
-    integer(i8), allocatable :: ids(:)
-    integer :: total, r, k, a, stat
-    real(dp) :: started
-
-    status = SPH_OK
-    message = ''
-    started = MPI_Wtime()
-    allocate (counts(0:self%ranks - 1), displs(0:self%ranks - 1), sendbuf(width, max(count, 1)))
-    do a = 1, count
-      sendbuf(:, a) = [x(1:3, a), mass(a), softening(a), zeta(a), real(self%ids(a), dp)]
-    end do
-    call MPI_Allgather(count*width, 1, MPI_INTEGER, counts, 1, MPI_INTEGER, self%comm)
-    displs(0) = 0
-    do r = 1, self%ranks - 1
-      displs(r) = displs(r - 1) + counts(r - 1)
-    end do
-    total = sum(counts)/width
-    allocate (recvbuf(width, max(total, 1)), ids(max(total, 1)), order(max(total, 1)), &
-              place(max(total, 1)), stat=stat)
-    if (stat == 0) call reserve(total)
-    if (stat /= 0) call set_error(status, message, SPH_ERR_MEMORY, &
-                                  'cannot allocate the self-gravity sources of the whole set')
-    ! All ranks learn of a failure before the collective.
-    call self%agree(status, message)
-    if (status /= SPH_OK) return
-    call MPI_Allgatherv(sendbuf, count*width, MPI_DOUBLE_PRECISION, recvbuf, counts, displs, &
-                        MPI_DOUBLE_PRECISION, self%comm)
-    self%comm_seconds = self%comm_seconds + (MPI_Wtime() - started)
-    ! Each rank's columns reach every other rank.
-    self%bytes_sent = self%bytes_sent + int(count, i8)*width*(storage_size(1.0_dp)/8)* &
-                      (self%ranks - 1)
-    ids(1:total) = nint(recvbuf(7, 1:total), i8)
-    order(1:total) = [(k, k=1, total)]
-    call merge_sort(total, ids, order)
-    associate (whole => self%sources)
-      whole%n = total
-      do k = 1, total
-        whole%x(1:3, k) = recvbuf(1:3, order(k))
-        whole%mass(k) = recvbuf(4, order(k))
-        whole%softening(k) = recvbuf(5, order(k))
-        whole%zeta(k) = recvbuf(6, order(k))
-        place(order(k)) = k
-      end do
-      ! This rank's columns start after those of the ranks before it.
-      whole%wanted(1:total) = .false.
-      do a = 1, count
-        whole%slot(a) = place(displs(self%rank)/width + a)
-        whole%wanted(whole%slot(a)) = .true.
-      end do
-    end associate
-
-  contains
-
-    subroutine reserve(n)
-      integer, intent(in) :: n
-      associate (whole => self%sources)
-        if (allocated(whole%x)) then
-          if (size(whole%mass) >= n .and. size(whole%slot) >= count) return
-          deallocate (whole%x, whole%mass, whole%softening, whole%zeta, whole%acc, &
-                      whole%potential, whole%wanted, whole%slot)
-        end if
-        allocate (whole%x(3, max(n, 1)), whole%mass(max(n, 1)), whole%softening(max(n, 1)), &
-                  whole%zeta(max(n, 1)), whole%acc(3, max(n, 1)), whole%potential(max(n, 1)), &
-                  whole%wanted(max(n, 1)), whole%slot(max(count, n, 1)), stat=stat)
-      end associate
-    end subroutine reserve
-  end subroutine domain_gather_sources
+    real(dp) :: seconds
+    integer(i8) :: bytes
+    seconds = self%gravity%comm_seconds
+    bytes = self%gravity%bytes_sent
+    call distributed_gravity(self%gravity, self, self%comm, settings, count, x, mass, softening, &
+                             zeta, self%ids, acc, potential, status, message)
+    self%comm_seconds = self%comm_seconds + (self%gravity%comm_seconds - seconds)
+    self%bytes_sent = self%bytes_sent + (self%gravity%bytes_sent - bytes)
+  end subroutine domain_self_gravity
 
   !> The digits of exact sums added over all ranks (integer sums: exact, in
   !> any order), so every rank holds the whole sums; one reduction for all.

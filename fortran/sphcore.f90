@@ -1360,6 +1360,7 @@ contains
   !> Halo and communication totals of this run (rank 0 prints those of all).
   subroutine report_domain()
     real(dp) :: halo_mean, halo_max, bytes_mean, comm_max, core_max, rest_max, fewest, most
+    real(dp) :: evaluations, guests_mean, nodes_mean, nodes_max, let_mean, let_max, whole, used_mean
     fewest = global_min(dom, real(dom%owned, dp))
     most = global_max(dom, real(dom%owned, dp))
     core_max = global_max(dom, core_seconds)
@@ -1368,6 +1369,14 @@ contains
     halo_max = global_max(dom, real(dom%halo_received, dp))/max(dom%steps + 1, 1_i8)
     bytes_mean = global_sum(dom, real(dom%bytes_sent, dp))/dom%ranks/max(dom%steps + 1, 1_i8)
     comm_max = global_max(dom, dom%comm_seconds)
+    evaluations = real(max(dom%gravity%evaluations, 1_i8), dp)
+    guests_mean = global_mean(real(dom%gravity%guests_sent, dp))/evaluations
+    nodes_mean = global_mean(real(dom%gravity%nodes_received, dp))/evaluations
+    nodes_max = global_max(dom, real(dom%gravity%nodes_received, dp))/evaluations
+    let_mean = global_mean(real(dom%gravity%particles_received, dp))/evaluations
+    let_max = global_max(dom, real(dom%gravity%particles_received, dp))/evaluations
+    used_mean = global_mean(real(dom%gravity%particles_used, dp))/evaluations
+    whole = global_sum(dom, real(dom%owned, dp))
     if (dom%rank /= 0) return
     write (output_unit, '(a,i0,a,f0.1,a,f0.1,a,es10.3,a,f0.3,a,i0,a,i0,a)') 'sphcore: ', &
       dom%ranks, ' ranks: halo per rank per step mean ', halo_mean, ', largest ', halo_max, &
@@ -1379,6 +1388,14 @@ contains
       ' s in the decomposition (halo, migration, copies)'
     write (output_unit, '(a,i0,a,i0)') 'sphcore: particles owned per rank at the end: fewest ', &
       nint(fewest), ', most ', nint(most)
+    ! The distributed gravity tree: what a rank receives of the others' cells.
+    if (dom%gravity%evaluations > 0) &
+      write (output_unit, '(a,i0,a,i0,a,i0,a,i0,a,i0,a,i0,a,i0,a)') &
+      'sphcore: gravity tree per rank per evaluation: particles sent to their cells'' ranks ', &
+      nint(guests_mean), '; node records received mean ', nint(nodes_mean), ', largest ', &
+      nint(nodes_max), '; particle records received mean ', nint(let_mean), ', largest ', &
+      nint(let_max), ' (of ', nint(whole), ' particles), summed directly mean ', &
+      nint(used_mean)
   end subroutine report_domain
 
   subroutine usage(unit)

@@ -77,22 +77,7 @@ module sph_step
   !> What a distributed driver (sphcore with MPI, fortran/mpi_domain.f90)
   !> does at the two points of a derivative evaluation where the processes
   !> must agree.  The core itself knows nothing of processes.
-  !> The sources of self-gravity of the whole particle set, gathered on
-  !> every process (sphcore with MPI; the exchanger's gather_sources): each
-  !> process builds the tree of the whole set, which is the one-process tree,
-  !> and evaluates the field of its own particles only (`wanted`).
-  type, public :: gravity_sources_t
-    integer :: n = 0
-    real(dp), allocatable :: x(:, :), mass(:), softening(:), zeta(:)
-    real(dp), allocatable :: acc(:, :), potential(:)
-    logical, allocatable :: wanted(:)
-    !> slot(a): the place of this process's particle a in the whole set.
-    integer, allocatable :: slot(:)
-  end type gravity_sources_t
-
   type, abstract, public :: halo_exchanger_t
-    !> Filled by gather_sources.
-    type(gravity_sources_t) :: sources
   contains
     !> The frame of the whole particle set (its bounds, count and smallest
     !> and largest h) for a grid over this process's particles and halo.
@@ -105,10 +90,11 @@ module sph_step
     procedure(agree_hook), deferred :: agree
     !> Whether `flag` holds on any process (every process gets the answer).
     procedure(any_hook), deferred :: any_process
-    !> The self-gravity sources of every process's first `count` particles
-    !> into `sources`, in an order that does not depend on the processes;
-    !> every process returns the status they agreed on.
-    procedure(gather_hook), deferred :: gather_sources
+    !> Self-gravity (acceleration and potential per unit mass) of every
+    !> process's first `count` particles from the tree of the whole set:
+    !> the same bits as one process; every process returns the status they
+    !> agreed on.
+    procedure(gravity_hook), deferred :: self_gravity
     !> Exact sums over all processes (each passes its parts, all get the wholes).
     procedure(sum_hook), deferred :: sum_over_processes
   end type halo_exchanger_t
@@ -145,14 +131,17 @@ module sph_step
       class(halo_exchanger_t), intent(inout) :: self
       logical, intent(in) :: flag
     end function any_hook
-    subroutine gather_hook(self, count, x, mass, softening, zeta, status, message)
-      import :: halo_exchanger_t, dp
+    subroutine gravity_hook(self, settings, count, x, mass, softening, zeta, acc, potential, &
+                            status, message)
+      import :: halo_exchanger_t, gravity_settings_t, dp
       class(halo_exchanger_t), intent(inout) :: self
+      type(gravity_settings_t), intent(in) :: settings
       integer, intent(in) :: count
       real(dp), intent(in) :: x(:, :), mass(:), softening(:), zeta(:)
+      real(dp), intent(inout) :: acc(:, :), potential(:)
       integer, intent(out) :: status
       character(len=*), intent(out) :: message
-    end subroutine gather_hook
+    end subroutine gravity_hook
     subroutine sum_hook(self, totals)
       import :: halo_exchanger_t, exact_sum_t
       class(halo_exchanger_t), intent(inout) :: self
@@ -406,8 +395,7 @@ contains
   !> potential of every particle and sink, and the potential energy.  The
   !> energy is an exact sum (sph_exact_sum), so it does not depend on the
   !> order in memory, the threads or, with `exchanger`, the processes; with
-  !> it the tree is that of the whole set (halo_exchanger_t%gather_sources)
-  !> and this process's particles take their field from it.
+  !> it the field is that of the whole set's tree (halo_exchanger_t%self_gravity).
   subroutine add_gravity(opt, s, sinks, info, status, message, exchanger)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
@@ -459,24 +447,9 @@ contains
                                     opening_angle=opt%opening_angle)
       if (present(exchanger)) then
         ! Every process returns the status they agreed on.
-        call exchanger%gather_sources(active, s%x, s%mass, softening, work%zeta, status, &
-                                      message)
+        call exchanger%self_gravity(settings, active, s%x, s%mass, softening, work%zeta, &
+                                    work%gravity_acc, s%potential, status, message)
         if (status /= SPH_OK) return
-        associate (whole => exchanger%sources)
-          ! The same data on every process: the same outcome everywhere.
-          if (whole%n > 0) call compute_gravity(work%tree, settings, whole%n, whole%x, &
-                                                whole%mass, whole%softening, whole%zeta, &
-                                                whole%acc, whole%potential, stats, status, &
-                                                message, wanted=whole%wanted)
-          call exchanger%agree(status, message)
-          if (status /= SPH_OK) return
-          !$omp parallel do schedule(static)
-          do a = 1, active
-            work%gravity_acc(1:3, a) = whole%acc(1:3, whole%slot(a))
-            s%potential(a) = whole%potential(whole%slot(a))
-          end do
-          !$omp end parallel do
-        end associate
       else
         if (s%n == 0) return
         call compute_gravity(work%tree, settings, s%n, s%x, s%mass, softening, work%zeta, &

@@ -6,8 +6,9 @@ central check: for the catalogue's cases in 1D, 2D and 3D, every particle's
 data in the final snapshot, the step count and the logged conserved totals
 are identical for 1 to 4 ranks (oversubscribed on this machine's 2 cores)
 and any number of threads, Newtonian and relativistic alike.  Self-gravity
-takes the tree of the whole set on every rank (each rank evaluates its own
-particles) and sums the potential energy exactly; the totals of what the GR
+is a distributed tree with the one-process tree's nodes and interaction
+lists (each rank builds its cells and receives what its walk may open of
+the others') and sums the potential energy exactly; the totals of what the GR
 accretion radius removes are exact sums over the ranks too.  Every rank
 holds all the sinks; the gas's pull on them and the sums over what they
 accrete are exact sums over the ranks, so every rank moves them the same.
@@ -361,6 +362,65 @@ def test_first_balance_shares_the_particles_equally(tmp_path, ranks):
     shares = re.search(r"owned per rank at the end: fewest (\d+), most (\d+)", result.stdout)
     fewest, most = int(shares.group(1)), int(shares.group(2))
     assert most - fewest <= 1 and fewest == particles.n // ranks, result.stdout[-1000:]
+
+
+#: The distributed gravity tree at a size where a rank's share is a fraction
+#: of the set: (case, resolution, ranks, opening angle, largest share of the
+#: others' particles a rank may receive).  Measured (2026-12-24, one step):
+#: evrard 24 (57764 particles) on 4 ranks, theta 0.5: 19620 (0.340), of
+#: which the walk summed 10144 directly; on 3 ranks, theta 0.3: 37814
+#: (0.655); on 2 ranks, theta 0.7: 15606 (0.270).  Gates 1.15 x those.
+GRAVITY_TREES = [("evrard", 24, 4, 0.5, 0.39), ("evrard", 24, 3, 0.3, 0.75),
+                 ("evrard", 24, 2, 0.7, 0.31)]
+
+
+@pytest.mark.parametrize("name, resolution, ranks, theta, share", GRAVITY_TREES,
+                         ids=[f"{g[0]}-{g[1]}-{g[2]}ranks-theta{g[3]}" for g in GRAVITY_TREES])
+def test_distributed_gravity_tree_gives_one_process_forces(tmp_path, name, resolution, ranks,
+                                                           theta, share):
+    """Each rank builds the cells it owns and receives of the others' only
+    what its walk may open (fortran/gravity_mpi.f90): the state after a step
+    is one process's, bit for bit, and no rank receives more than `share` of
+    the others' particles."""
+    argv = ["ic", name, "--dim", "3", "--resolution", str(resolution), "--set", "t_end=0.01",
+            "--set", f"opening_angle={theta}", "--out", str(tmp_path / "ic.h5"),
+            "--namelist", str(tmp_path / "params.nml")]
+    assert sphbench_main(argv) == 0
+    param_file = tmp_path / "params.nml"
+    alone = run_ranks(param_file, None)
+    assert alone.returncode == 0, alone.stderr[-2000:]
+    expected = final_state(next(tmp_path.glob("*final.hdf5")))
+    result = run_ranks(param_file, ranks)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert_identical(final_state(next(tmp_path.glob("*final.hdf5"))), expected,
+                     f"{name} on {ranks} ranks")
+    line = re.search(r"particle records received mean (\d+), largest (\d+) \(of (\d+) particles\)"
+                     r", summed directly mean (\d+)", result.stdout)
+    assert line, result.stdout[-1500:]
+    largest, total, used = int(line.group(2)), int(line.group(3)), int(line.group(4))
+    assert largest <= share*total, f"a rank received {largest} of {total} particles"
+    # What was sent covers what the walk summed, and is not all of it.
+    assert 0 < used < int(line.group(1))
+
+
+def test_direct_summation_is_one_process_sum_on_three_ranks(tmp_path):
+    """opening_angle = 0 sums every pair directly: every node is opened for
+    every rank, and the result is still one process's."""
+    argv = ["ic", "evrard", "--dim", "3", "--resolution", "6", "--set", "t_end=0.02",
+            "--set", "opening_angle=0.0", "--out", str(tmp_path / "ic.h5"),
+            "--namelist", str(tmp_path / "params.nml")]
+    assert sphbench_main(argv) == 0
+    param_file = tmp_path / "params.nml"
+    alone = run_ranks(param_file, None)
+    assert alone.returncode == 0, alone.stderr[-2000:]
+    expected = final_state(next(tmp_path.glob("*final.hdf5")))
+    result = run_ranks(param_file, 3)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert_identical(final_state(next(tmp_path.glob("*final.hdf5"))), expected, "theta 0")
+    line = re.search(r"particle records received mean (\d+), largest (\d+) \(of (\d+)",
+                     result.stdout)
+    # Every rank receives every particle of the others.
+    assert int(line.group(2)) > 0.6*int(line.group(3))
 
 
 def test_more_ranks_than_particles(tmp_path):
