@@ -21,12 +21,24 @@ particle against the boxes of the neighbouring ranks only (the others are
 skipped box against box): N_r min(R - 1, 26) tests of about 5 ns each, plus
 R box-box tests.
 
+Self-gravity (the distributed tree, fortran/gravity_mpi.f90) adds per
+evaluation the records a rank receives of the others' cells, fitted to the
+measured ones (sphcore's report, Evrard sphere at theta 0.5 on 4 ranks:
+19620 particle and 5216 node records at 14441 particles per rank, 80751 and
+22690 at 115820, i.e. L = k N_r^p with p = 0.68 and 0.71: surface terms),
+doubled because a rank inside a large run has neighbours on every side (the
+4-rank octants have an open outer face); every cell's root record to every
+rank (cells_per_process = 16 per rank, 136 bytes each) and its box (56
+bytes); about 5 all-to-all exchanges (R latencies each) and 8 reductions.
+The walk's extra work on received particles (about half of them are summed
+directly) is not modelled.
+
 What the model leaves out, and which bounds the real scaling: load imbalance
 (the ranges are balanced on measured times, at most every 10 steps), the
-balancing itself (rank 0 gathers and sorts all keys: O(N) memory on one rank,
-fine to ~1e8 particles), the gathered snapshots (rank 0 holds all particles:
-O(N) memory and a serial write), and self-gravity, which is not distributed
-yet.
+balancing itself (a bisection of the key range: 63 reductions at most), the
+snapshots (rank 0 writes every rank's share in turn: a serial write), and the
+all-to-all exchanges' R latencies, which a sparse exchange between
+neighbouring ranks would remove.
 """
 
 from __future__ import annotations
@@ -48,6 +60,35 @@ def step_seconds(n_rank: float, ranks: int, update_seconds: float, halo_width: f
     total = compute + exchange + collectives + selection
     return {"halo_fraction": halo / n_rank, "compute": compute, "exchange": exchange,
             "collectives": collectives, "selection": selection, "total": total}
+
+
+#: Records a rank receives of the others' cells per evaluation, L = k N_r^p
+#: (fitted to the two measurements of the module's docstring).
+LET_PARTICLES = (19620.0, 14441.0, 80751.0, 115820.0)
+LET_NODES = (5216.0, 14441.0, 22690.0, 115820.0)
+PARTICLE_RECORD_BYTES, NODE_RECORD_BYTES, BOX_BYTES = 48.0, 136.0, 56.0
+CELLS_PER_RANK = 16
+
+
+def _power_law(points, n_rank: float) -> float:
+    y1, x1, y2, x2 = points
+    exponent = math.log(y2 / y1) / math.log(x2 / x1)
+    return y1 * (n_rank / x1) ** exponent
+
+
+def gravity_seconds(n_rank: float, ranks: int, bandwidth: float, latency: float,
+                    surrounded: float = 2.0) -> dict:
+    """Communication of one distributed-tree evaluation on one rank."""
+    if ranks == 1:
+        return {"let_fraction": 0.0, "exchange": 0.0, "collectives": 0.0}
+    particles = surrounded * _power_law(LET_PARTICLES, n_rank)
+    nodes = surrounded * _power_law(LET_NODES, n_rank)
+    roots = CELLS_PER_RANK * (ranks - 1)
+    received = (particles * PARTICLE_RECORD_BYTES + nodes * NODE_RECORD_BYTES
+                + roots * (NODE_RECORD_BYTES + BOX_BYTES))
+    exchange = received / bandwidth
+    collectives = 5 * ranks * latency + 8 * 2 * math.log2(ranks) * latency
+    return {"let_fraction": particles / n_rank, "exchange": exchange, "collectives": collectives}
 
 
 def main(argv=None) -> None:
@@ -77,6 +118,16 @@ def main(argv=None) -> None:
         r = step_seconds(1e6, ranks, **common)
         print(f"{ranks:6d} {r['halo_fraction']:9.3f} {r['compute']:10.3f} {r['exchange']:11.4f} "
               f"{r['collectives']:11.5f} {r['selection']:10.3f} {one / r['total']:10.2f}")
+
+    print()
+    print("Self-gravity, weak scaling at 1e6 particles per rank: the distributed tree's "
+          "communication per evaluation")
+    print(f"{'R':>6} {'LET/N_r':>8} {'exchange s':>11} {'collect. s':>11} {'of step':>8}")
+    for ranks in rank_counts:
+        g = gravity_seconds(1e6, ranks, common["bandwidth"], common["latency"])
+        hydro = step_seconds(1e6, ranks, **common)["total"]
+        print(f"{ranks:6d} {g['let_fraction']:8.3f} {g['exchange']:11.4f} "
+              f"{g['collectives']:11.5f} {(g['exchange'] + g['collectives']) / hydro:8.3f}")
 
     total = 1e8
     print()
