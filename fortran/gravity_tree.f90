@@ -25,9 +25,10 @@
 !>   the force of A on B exactly minus that of B on A (Dehnen 2000), so
 !>   total momentum is conserved to round-off.
 !> * Determinism: every loop gathers (a node or particle sums only its own
-!>   terms, in list order), and the walk's task split does not depend on the
-!>   thread count, so the results are the same bits for any number of
-!>   threads.
+!>   terms, in list order), and the walk's task split depends on the set
+!>   alone (tasks split the nodes above a share of it), so the results are
+!>   the same bits for any number of threads, and of MPI ranks
+!>   (sph_gravity_mpi builds the same tree in parts).
 !>
 !> Softened pairs (Price & Monaghan 2007, eqs. 18 and 26) per unit G:
 !>   a_a = -sum_b m_b [ (phi'(r, h_a) + phi'(r, h_b)) / 2
@@ -158,8 +159,8 @@ contains
   !> potential.  With `wanted`, only the particles where it holds get their
   !> field (the others zero), the same bits as without it: the walk leaves
   !> out exactly the pairs of nodes that hold no wanted particle, which no
-  !> wanted field sums, and keeps the others in their order (an MPI rank
-  !> evaluating its own particles of the whole set, sphcore).
+  !> wanted field sums, and keeps the others in their order (what a rank's
+  !> walk of the distributed tree rests on, sph_gravity_mpi).
   subroutine compute_gravity(tree, settings, n, x, mass, softening, zeta_over_omega, acc, &
                              potential, stats, status, message, wanted)
     type(gravity_tree_t), intent(inout) :: tree

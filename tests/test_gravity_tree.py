@@ -126,10 +126,11 @@ def test_the_same_bits_for_any_thread_count_and_memory_order(references):
 
 @pytest.mark.parametrize("name", ["clumpy", "plummer"])
 def test_wanted_particles_get_the_same_bits_from_a_pruned_walk(references, name):
-    """An MPI rank of sphcore evaluates only its own particles of the whole
-    set: a contiguous slab (as a rank's domain is), a scattered tenth and a
-    single particle get the bits of the full evaluation, the others zero,
-    and the walk sums fewer interactions."""
+    """An MPI rank of sphcore walks its tree only for its own particles (the
+    distributed tree, fortran/gravity_mpi.f90, rests on it): a contiguous
+    slab (as a rank's domain is), a scattered tenth and a single particle get
+    the bits of the full evaluation, the others zero, and the walk sums fewer
+    interactions."""
     x, mass, h, *_ = references[name]
     full = gravity_field(x, mass, h, opening_angle=0.5)
     slab = x[:, 0] < np.quantile(x[:, 0], 0.25)
