@@ -36,7 +36,9 @@ directly) is not modelled.
 What the model leaves out, and which bounds the real scaling: load imbalance
 (the ranges are balanced on measured times, at most every 10 steps), the
 balancing itself (a bisection of the key range: 63 reductions at most), the
-snapshots (rank 0 writes every rank's share in turn: a serial write), and the
+snapshots (printed apart: rank 0 writes every rank's share in turn, so the
+write scales in memory, O(N / R) a rank, but not in time: beyond about 1e8
+particles parallel HDF5 is what scales), and the
 all-to-all exchanges' R latencies, which a sparse exchange between
 neighbouring ranks would remove.
 """
@@ -128,6 +130,19 @@ def main(argv=None) -> None:
         hydro = step_seconds(1e6, ranks, **common)["total"]
         print(f"{ranks:6d} {g['let_fraction']:8.3f} {g['exchange']:11.4f} "
               f"{g['collectives']:11.5f} {(g['exchange'] + g['collectives']) / hydro:8.3f}")
+
+    print()
+    print("Snapshots, weak scaling at 1e6 particles per rank: 180 bytes a particle (measured, "
+          "sphcore's report); rank 0 writing every share in turn at 0.84 GB/s (measured here, "
+          "into the page cache) against parallel HDF5 at 1 GB/s per rank up to a file system's "
+          "100 GB/s (assumed)")
+    print(f"{'R':>6} {'GB':>8} {'rank 0 s':>9} {'parallel s':>11} {'steps per rank-0 write':>23}")
+    for ranks in rank_counts:
+        size = 180.0 * 1e6 * ranks
+        serial = size / 0.84e9
+        parallel = size / min(ranks * 1e9, 100e9)
+        hydro = step_seconds(1e6, ranks, **common)["total"]
+        print(f"{ranks:6d} {size / 1e9:8.1f} {serial:9.1f} {parallel:11.2f} {serial / hydro:23.1f}")
 
     total = 1e8
     print()

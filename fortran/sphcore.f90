@@ -797,6 +797,11 @@ program sphcore
   !> Seconds of this rank in distributed steps, and in the core's step
   !> within them (its halo refresh included); the rest is the decomposition.
   real(dp) :: total_seconds = 0.0_dp, core_seconds = 0.0_dp
+  !> Snapshots written (the final one included), their bytes and seconds
+  !> (rank 0's: it writes every rank's share in turn).
+  integer :: snapshots_written = 0
+  integer(i8) :: snapshot_bytes = 0
+  real(dp) :: snapshot_seconds = 0.0_dp
   type(step_info_t) :: info
   character(len=PATH_LEN) :: param_file
   character(len=TEXT_LEN) :: message
@@ -1156,6 +1161,10 @@ program sphcore
   end if
   if (wall > 0.0_dp) write (output_unit, '(a,es10.3)') 'sphcore: particle updates per second ', &
     real(updated, dp)*real(sum(limit_count), dp)/wall
+  if (snapshot_seconds > 0.0_dp) write (output_unit, '(a,i0,a,f0.1,a,f0.3,a,f0.1,a)') &
+    'sphcore: snapshots: ', snapshots_written, ' written, ', real(snapshot_bytes, dp)/1.0e6_dp, &
+    ' MB in ', snapshot_seconds, ' s (', real(snapshot_bytes, dp)/1.0e6_dp/snapshot_seconds, &
+    ' MB/s, rank 0 writing every rank''s share)'
   write (output_unit, '(a)') 'sphcore: wrote '//trim(par%output_file)
   if (launched) call MPI_Finalize()
 
@@ -1451,6 +1460,8 @@ contains
     type(snapshot_writer_t) :: writer
     type(snapshot_t) :: part
     integer :: source, total
+    real(dp) :: started
+    started = MPI_Wtime()
     snap%time = time
     snap%box_size = par%upper - par%lower
     snap%restart = restart_data_t(steps=int(steps, i8), dt_courant=info%dt_courant, &
@@ -1463,6 +1474,7 @@ contains
       call output_parameters(par, steps, params)
       call write_snapshot(path, snap, params, status, message)
       if (status /= SPH_OK) call die(EXIT_RUN_FAILED, message, alone=.true.)
+      call count_snapshot(path, started)
       return
     end if
     total = global_sum_int(dom, dom%owned)
@@ -1480,7 +1492,19 @@ contains
     if (dom%rank /= 0) return
     call end_snapshot(writer, status, message)
     if (status /= SPH_OK) call die(EXIT_RUN_FAILED, message, alone=.true.)
+    call count_snapshot(path, started)
   end subroutine save_state
+
+  !> One more snapshot written (rank 0): its size and the seconds since `started`.
+  subroutine count_snapshot(path, started)
+    character(len=*), intent(in) :: path
+    real(dp), intent(in) :: started
+    integer(i8) :: bytes
+    inquire (file=path, size=bytes)
+    snapshots_written = snapshots_written + 1
+    snapshot_bytes = snapshot_bytes + max(bytes, 0_i8)
+    snapshot_seconds = snapshot_seconds + (MPI_Wtime() - started)
+  end subroutine count_snapshot
 
   !> Accretion onto the sinks after a step (as Simulation.step does): the
   !> sinks take the particles' mass, momentum and angular momentum, and the
