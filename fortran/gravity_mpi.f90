@@ -9,9 +9,9 @@
 !>    tasks split (sph_gravity_tree%task_threshold) and, for the balance,
 !>    every node of more than 1/(16 P) of the set.  The nodes below them are
 !>    the cells, in key order.
-!> 3. The cells shared out in key order by particle count; each particle is
-!>    sent to the owner of its cell (its guest), which builds the cell's
-!>    tree whole: the one-process nodes and moments.
+!> 3. Each cell owned by the rank that holds most of its particles; each
+!>    particle is sent to the owner of its cell (its guest), which builds the
+!>    cell's tree whole: the one-process nodes and moments.
 !> 4. Each process sends each other one the records of its cells' nodes that
 !>    the other's walk may open (sph_gravity_let), given the other's box
 !>    and largest leaf.
@@ -369,7 +369,7 @@ contains
   end subroutine distributed_gravity
 
   !> The top nodes and the cells from the whole set's counts, level by
-  !> level; then the cells' owners (contiguous in key order, by count).
+  !> level; then the cells' owners.
   !> `sorted` holds this process's keys in order.
   subroutine split_top(dg, comm, ranks, total, n_local, sorted)
     type(distributed_gravity_t), intent(inout) :: dg
@@ -378,8 +378,9 @@ contains
     integer(i8), intent(in) :: sorted(:)
     integer, allocatable :: level_count(:), next_count(:), children(:), cell_order(:)
     integer(i8), allocatable :: level_prefix(:), next_prefix(:), first_keys(:)
-    integer :: level, j, octant, nodes, splits, threshold, balance, c
-    integer(i8) :: before, child
+    integer :: level, j, octant, nodes, splits, threshold, balance, c, rank
+    integer(i8) :: child
+    integer, allocatable :: holders(:, :)
     logical, allocatable :: split(:)
 
     threshold = task_threshold(total)
@@ -433,7 +434,7 @@ contains
       deallocate (children, next_prefix, next_count)
     end do
 
-    ! The cells in key order (their first keys), shared out by count.
+    ! The cells in key order (their first keys).
     allocate (first_keys(dg%cells), cell_order(dg%cells))
     do c = 1, dg%cells
       first_keys(c) = ishft(dg%cell_prefix(c), 3*(key_bits - dg%cell_level(c)))
@@ -444,13 +445,17 @@ contains
     dg%cell_prefix(1:dg%cells) = dg%cell_prefix(cell_order)
     dg%cell_count(1:dg%cells) = dg%cell_count(cell_order)
     dg%cell_key(1:dg%cells) = first_keys(cell_order)
-    before = 0
+    ! Each cell to the rank that owns most of its particles (the lowest such
+    ! rank on a tie): few particles travel, and the gravity work follows the
+    ! domains, whose balance weighs each rank's measured step time.
+    allocate (holders(2, max(dg%cells, 1)))
+    call MPI_Comm_rank(comm, rank)
     do c = 1, dg%cells
-      ! The owner of the cell's middle particle.
-      dg%cell_owner(c) = int(min(int(ranks - 1, i8), (2*before + dg%cell_count(c))*ranks/ &
-                                                     (2_i8*total)))
-      before = before + dg%cell_count(c)
+      holders(:, c) = [keys_under(dg%cell_prefix(c), dg%cell_level(c)), rank]
     end do
+    if (dg%cells > 0) &
+      call MPI_Allreduce(MPI_IN_PLACE, holders, dg%cells, MPI_2INTEGER, MPI_MAXLOC, comm)
+    dg%cell_owner(1:dg%cells) = holders(2, 1:dg%cells)
 
   contains
 
