@@ -132,7 +132,8 @@ install_subdir('cases', install_dir: py.get_install_dir() / 'sphbench')
 # -fno-backtrace: an input error ends with a message and exit status 2, not a
 # run-time backtrace (gfortran prints one on ERROR STOP by default).
 executable('sphcore',
-  files('fortran/io_hdf5.f90', 'fortran/gravity_mpi.f90', 'fortran/mpi_domain.f90',
+  files('fortran/io_hdf5.f90', 'fortran/mpi_columns.f90', 'fortran/gravity_mpi.f90',
+        'fortran/mpi_domain.f90',
         'fortran/sphcore.f90'),
   link_with: core_lib,
   dependencies: [openmp_dep, hdf5_dep, mpi_dep],

@@ -55,7 +55,7 @@ module sph_gravity_let
   end type record_buffer_t
 
   public :: select_records, assemble_tree, top_radius_parts, set_top_radius, clear_records, &
-            received_particles_used
+            received_particles_used, prefix_range
 
 contains
 
@@ -396,41 +396,20 @@ contains
     type(gravity_tree_t), intent(in) :: tree, forest
     type(top_tree_t), intent(in) :: top
     real(dp), intent(out) :: r2(:)
-    integer :: j, k, node, lo, hi, shift
+    integer(i8), allocatable :: sorted(:)
+    integer :: j, k, node, lo, hi
+    allocate (sorted(forest%n))
+    sorted(1:forest%n) = forest%keys(forest%order(1:forest%n))
     r2(1:top%count) = 0.0_dp
-    !$omp parallel do schedule(dynamic, 4) private(node, lo, hi, shift, k)
+    !$omp parallel do schedule(dynamic, 4) private(node, lo, hi, k)
     do j = 1, top%count
       node = top%node(j)
-      shift = 3*(key_bits - top%level(j))
-      ! The keys from prefix 0...0 to prefix 1...1 (no overflow at level 0).
-      lo = first_at_least(ishft(top%prefix(j), shift), .false.)
-      hi = first_at_least(ior(ishft(top%prefix(j), shift), not(ishft(-1_i8, shift))), .true.) - 1
+      call prefix_range(sorted, top%level(j), top%prefix(j), lo, hi)
       do k = lo, hi
         r2(j) = max(r2(j), distance2(tree, k, tree%moments(2:4, node)))
       end do
     end do
     !$omp end parallel do
-
-  contains
-
-    !> The first forest slot whose key is at least `key` (above it if
-    !> `above`; n + 1 if none).
-    integer function first_at_least(key, above) result(left)
-      integer(i8), intent(in) :: key
-      logical, intent(in) :: above
-      integer :: right, middle
-      left = 1
-      right = forest%n + 1
-      do while (left < right)
-        middle = (left + right)/2
-        if (forest%keys(forest%order(middle)) < key .or. &
-            (above .and. forest%keys(forest%order(middle)) == key)) then
-          left = middle + 1
-        else
-          right = middle
-        end if
-      end do
-    end function first_at_least
   end subroutine top_radius_parts
 
   !> How many of the received particles the walk summed directly (those of
@@ -452,6 +431,36 @@ contains
     end do
     used = sum(tree%count(1:tree%node_count), mask=needed)
   end function received_particles_used
+
+  !> The range lo..hi of `sorted` (keys in ascending order) under `prefix`
+  !> at `level` (hi = lo - 1 if there are none).
+  pure subroutine prefix_range(sorted, level, prefix, lo, hi)
+    integer(i8), intent(in) :: sorted(:)
+    integer, intent(in) :: level
+    integer(i8), intent(in) :: prefix
+    integer, intent(out) :: lo, hi
+    integer :: shift
+    shift = 3*(key_bits - level)
+    ! The keys from prefix 0...0 to prefix 1...1 (no overflow at level 0).
+    lo = first_above(ishft(prefix, shift) - 1_i8)
+    hi = first_above(ior(ishft(prefix, shift), not(ishft(-1_i8, shift)))) - 1
+  contains
+    !> The first place whose key is above `key` (size + 1 if none).
+    pure integer function first_above(key) result(left)
+      integer(i8), intent(in) :: key
+      integer :: right, middle
+      left = 1
+      right = size(sorted) + 1
+      do while (left < right)
+        middle = (left + right)/2
+        if (sorted(middle) <= key) then
+          left = middle + 1
+        else
+          right = middle
+        end if
+      end do
+    end function first_above
+  end subroutine prefix_range
 
   !> The top nodes' radii from the largest squared distances of all processes.
   subroutine set_top_radius(tree, top, r2)

@@ -29,9 +29,10 @@ module sph_gravity_mpi
   use sph_step, only: halo_exchanger_t
   use sph_gravity_tree, only: gravity_tree_t, gravity_settings_t, build_forest, gravity_keys, &
                               mark_relevant, evaluate_tree, task_threshold, leaf_size, key_bits
+  use sph_mpi_columns, only: exchange_columns
   use sph_gravity_let, only: top_tree_t, record_buffer_t, select_records, assemble_tree, &
                              top_radius_parts, set_top_radius, clear_records, NODE_RECORD, &
-                             PARTICLE_RECORD, received_particles_used
+                             PARTICLE_RECORD, received_particles_used, prefix_range
   use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
   implicit none
   private
@@ -68,7 +69,7 @@ module sph_gravity_mpi
 contains
 
   !> Acceleration and potential per unit mass (acc, potential) of this
-  !> process's `count` particles (x, mass, softening, zeta_over_omega, ids)
+  !> process's `n_local` particles (x, mass, softening, zeta_over_omega, ids)
   !> from the tree of every process's particles: the same bits as
   !> sph_gravity_tree%compute_gravity of the whole set in ID order.  Every
   !> process returns the status they agree on (exchanger%agree).
@@ -182,12 +183,11 @@ contains
     !> this process's went.
     subroutine send_guests(guests)
       integer, intent(out) :: guests
-      integer, allocatable :: dest(:), fill(:), sdispls(:), rdispls(:)
+      integer, allocatable :: dest(:), fill(:)
       real(dp), allocatable :: outbound(:, :)
       integer :: a, r
       real(dp) :: started
-      allocate (dest(max(n_local, 1)), fill(0:ranks - 1), sdispls(0:ranks - 1), &
-                rdispls(0:ranks - 1), outbound(GUEST_RECORD, max(n_local, 1)))
+      allocate (dest(max(n_local, 1)), fill(0:ranks - 1), outbound(GUEST_RECORD, max(n_local, 1)))
       send_counts = 0
       do a = 1, n_local
         dest(a) = dg%cell_owner(cell_of(keys(a)))
@@ -206,15 +206,12 @@ contains
       dg%guests_sent = dg%guests_sent + (n_local - send_counts(rank))
       started = MPI_Wtime()
       call MPI_Alltoall(send_counts, 1, MPI_INTEGER, recv_counts, 1, MPI_INTEGER, comm)
+      dg%comm_seconds = dg%comm_seconds + (MPI_Wtime() - started)
       guests = sum(recv_counts)
       if (allocated(guest)) deallocate (guest)
       allocate (guest(GUEST_RECORD, max(guests, 1)))
-      call displacements(send_counts*GUEST_RECORD, sdispls)
-      call displacements(recv_counts*GUEST_RECORD, rdispls)
-      call MPI_Alltoallv(outbound, send_counts*GUEST_RECORD, sdispls, MPI_DOUBLE_PRECISION, &
-                         guest, recv_counts*GUEST_RECORD, rdispls, MPI_DOUBLE_PRECISION, comm)
-      dg%comm_seconds = dg%comm_seconds + (MPI_Wtime() - started)
-      dg%bytes_sent = dg%bytes_sent + int(n_local - send_counts(rank), i8)*GUEST_RECORD*8
+      call exchange_columns(comm, outbound, send_counts, guest, recv_counts, dg%comm_seconds, &
+                            dg%bytes_sent)
     end subroutine send_guests
 
     !> The cell holding `key` (the last whose first key is not above it).
@@ -239,7 +236,7 @@ contains
     subroutine exchange_records()
       real(dp), allocatable :: boxes(:, :), mine(:, :), outbound(:, :), inbound(:, :)
       integer, allocatable :: roots(:), root_of(:), counts_out(:, :), counts_in(:, :), &
-                              sdispls(:), rdispls(:), cells_of(:), first_cell(:)
+                              rdispls(:), cells_of(:), first_cell(:)
       integer :: r, node, n_out, p_out, n_in, p_in, c, k
       real(dp) :: started
       associate (forest => dg%forest)
@@ -269,7 +266,7 @@ contains
       end associate
       ! Every process's cells, in rank order.
       allocate (cells_of(0:ranks - 1), first_cell(0:ranks), counts_out(2, 0:ranks - 1), &
-                counts_in(2, 0:ranks - 1), sdispls(0:ranks - 1), rdispls(0:ranks - 1))
+                counts_in(2, 0:ranks - 1), rdispls(0:ranks - 1))
       cells_of = 0
       do c = 1, dg%cells
         cells_of(dg%cell_owner(c)) = cells_of(dg%cell_owner(c)) + 1
@@ -295,6 +292,7 @@ contains
       end do
       started = MPI_Wtime()
       call MPI_Alltoall(counts_out, 2, MPI_INTEGER, counts_in, 2, MPI_INTEGER, comm)
+      dg%comm_seconds = dg%comm_seconds + (MPI_Wtime() - started)
       ! Nodes, then particles: each packed in rank order.
       n_out = sum(counts_out(1, :))
       p_out = sum(counts_out(2, :))
@@ -306,10 +304,8 @@ contains
         outbound(:, node + 1:node + counts_out(1, r)) = dg%outgoing(r)%node(:, 1:counts_out(1, r))
         node = node + counts_out(1, r)
       end do
-      call displacements(counts_out(1, :)*NODE_RECORD, sdispls)
-      call displacements(counts_in(1, :)*NODE_RECORD, rdispls)
-      call MPI_Alltoallv(outbound, counts_out(1, :)*NODE_RECORD, sdispls, MPI_DOUBLE_PRECISION, &
-                         inbound, counts_in(1, :)*NODE_RECORD, rdispls, MPI_DOUBLE_PRECISION, comm)
+      call exchange_columns(comm, outbound, counts_out(1, :), inbound, counts_in(1, :), &
+                            dg%comm_seconds, dg%bytes_sent)
       call move_alloc(inbound, dg%received%node)
       dg%received%nodes = n_in
       deallocate (outbound)
@@ -320,18 +316,12 @@ contains
           dg%outgoing(r)%particle(:, 1:counts_out(2, r))
         node = node + counts_out(2, r)
       end do
-      call displacements(counts_out(2, :)*PARTICLE_RECORD, sdispls)
-      call displacements(counts_in(2, :)*PARTICLE_RECORD, rdispls)
-      call MPI_Alltoallv(outbound, counts_out(2, :)*PARTICLE_RECORD, sdispls, &
-                         MPI_DOUBLE_PRECISION, inbound, counts_in(2, :)*PARTICLE_RECORD, rdispls, &
-                         MPI_DOUBLE_PRECISION, comm)
+      call exchange_columns(comm, outbound, counts_out(2, :), inbound, counts_in(2, :), &
+                            dg%comm_seconds, dg%bytes_sent)
       call move_alloc(inbound, dg%received%particle)
       dg%received%particles = p_in
-      dg%comm_seconds = dg%comm_seconds + (MPI_Wtime() - started)
       dg%nodes_received = dg%nodes_received + n_in
       dg%particles_received = dg%particles_received + p_in
-      dg%bytes_sent = dg%bytes_sent + (int(n_out, i8)*NODE_RECORD + &
-                                       int(p_out, i8)*PARTICLE_RECORD)*8
     end subroutine exchange_records
 
     !> The top nodes' radii: the largest distance over every process's particles.
@@ -350,17 +340,10 @@ contains
     !> The guests' fields back to the processes they came from.
     subroutine return_fields()
       real(dp), allocatable :: inbound(:, :)
-      integer, allocatable :: sdispls(:), rdispls(:)
       integer :: k
-      real(dp) :: started
-      allocate (inbound(FIELD_RECORD, max(n_local, 1)), sdispls(0:ranks - 1), rdispls(0:ranks - 1))
-      call displacements(recv_counts*FIELD_RECORD, sdispls)
-      call displacements(send_counts*FIELD_RECORD, rdispls)
-      started = MPI_Wtime()
-      call MPI_Alltoallv(field, recv_counts*FIELD_RECORD, sdispls, MPI_DOUBLE_PRECISION, &
-                         inbound, send_counts*FIELD_RECORD, rdispls, MPI_DOUBLE_PRECISION, comm)
-      dg%comm_seconds = dg%comm_seconds + (MPI_Wtime() - started)
-      dg%bytes_sent = dg%bytes_sent + int(guests - recv_counts(rank), i8)*FIELD_RECORD*8
+      allocate (inbound(FIELD_RECORD, max(n_local, 1)))
+      call exchange_columns(comm, field, recv_counts, inbound, send_counts, dg%comm_seconds, &
+                            dg%bytes_sent)
       do k = 1, n_local
         acc(1:3, sent_slot(k)) = inbound(1:3, k)
         potential(sent_slot(k)) = inbound(4, k)
@@ -463,29 +446,10 @@ contains
     integer function keys_under(prefix, level)
       integer(i8), intent(in) :: prefix
       integer, intent(in) :: level
-      integer :: shift
-      shift = 3*(key_bits - level)
-      ! The keys from prefix 0...0 to prefix 1...1 (no overflow at level 0).
-      keys_under = first_at_least(ior(ishft(prefix, shift), not(ishft(-1_i8, shift))), .true.) &
-                   - first_at_least(ishft(prefix, shift), .false.)
+      integer :: lo, hi
+      call prefix_range(sorted(1:n_local), level, prefix, lo, hi)
+      keys_under = hi - lo + 1
     end function keys_under
-
-    !> The first of `sorted` at least `key` (above it if `above`).
-    integer function first_at_least(key, above) result(left)
-      integer(i8), intent(in) :: key
-      logical, intent(in) :: above
-      integer :: right, middle
-      left = 1
-      right = n_local + 1
-      do while (left < right)
-        middle = (left + right)/2
-        if (sorted(middle) < key .or. (above .and. sorted(middle) == key)) then
-          left = middle + 1
-        else
-          right = middle
-        end if
-      end do
-    end function first_at_least
 
     subroutine add_top(level, prefix, particles, children)
       integer, intent(in) :: level, particles, children
@@ -556,7 +520,7 @@ contains
     call move_alloc(copy, array)
   end subroutine grow_int8
 
-  !> Exclusive prefix sums of counts (the displacements of MPI_Alltoallv).
+  !> Exclusive prefix sums of counts (the displacements of MPI_Allgatherv).
   subroutine displacements(counts, displs)
     integer, intent(in) :: counts(0:)
     integer, intent(out) :: displs(0:)

@@ -26,6 +26,7 @@ module sph_mpi_domain
   use sph_ordering, only: morton_keys_in, merge_sort
   use sph_gravity_tree, only: gravity_settings_t
   use sph_gravity_mpi, only: distributed_gravity_t, distributed_gravity
+  use sph_mpi_columns, only: exchange_rank_columns => exchange_columns
   implicit none
   private
 
@@ -936,25 +937,8 @@ contains
     real(dp), intent(in) :: sendbuf(:, :)
     integer, intent(in) :: send_counts(0:), recv_counts(0:)
     real(dp), intent(inout) :: recvbuf(:, :)
-    integer, allocatable :: scount(:), sdispl(:), rcount(:), rdispl(:)
-    integer :: r, width
-    real(dp) :: start
-    width = size(sendbuf, 1)
-    allocate (scount(0:dom%ranks - 1), sdispl(0:dom%ranks - 1), rcount(0:dom%ranks - 1), &
-              rdispl(0:dom%ranks - 1))
-    scount = width*send_counts(0:dom%ranks - 1)
-    rcount = width*recv_counts(0:dom%ranks - 1)
-    sdispl(0) = 0
-    rdispl(0) = 0
-    do r = 1, dom%ranks - 1
-      sdispl(r) = sdispl(r - 1) + scount(r - 1)
-      rdispl(r) = rdispl(r - 1) + rcount(r - 1)
-    end do
-    start = MPI_Wtime()
-    call MPI_Alltoallv(sendbuf, scount, sdispl, MPI_DOUBLE_PRECISION, recvbuf, rcount, rdispl, &
-                       MPI_DOUBLE_PRECISION, dom%comm)
-    dom%comm_seconds = dom%comm_seconds + (MPI_Wtime() - start)
-    dom%bytes_sent = dom%bytes_sent + 8_i8*sum(int(scount, i8))
+    call exchange_rank_columns(dom%comm, sendbuf, send_counts, recvbuf, recv_counts, &
+                               dom%comm_seconds, dom%bytes_sent)
   end subroutine exchange_columns
 
   real(dp) function global_max(dom, value)
