@@ -365,25 +365,21 @@ def test_first_balance_shares_the_particles_equally(tmp_path, ranks):
 
 
 #: The distributed gravity tree at a size where a rank's share is a fraction
-#: of the set: (case, resolution, ranks, opening angle, largest share of the
-#: others' particles a rank may receive).  Measured (2026-12-24, one step):
+#: of the set: (Evrard sphere's resolution, ranks, opening angle, largest
+#: share of the others' particles a rank may receive).  Measured
+#: (2026-12-24, one step):
 #: evrard 24 (57764 particles) on 4 ranks, theta 0.5: 19620 (0.340), of
 #: which the walk summed 10144 directly; on 3 ranks, theta 0.3: 37814
 #: (0.655); on 2 ranks, theta 0.7: 15606 (0.270).  Gates 1.15 x those.
-GRAVITY_TREES = [("evrard", 24, 4, 0.5, 0.39), ("evrard", 24, 3, 0.3, 0.75),
-                 ("evrard", 24, 2, 0.7, 0.31)]
+GRAVITY_TREES = [(24, 4, 0.5, 0.39), (24, 3, 0.3, 0.75), (24, 2, 0.7, 0.31)]
 
 
-@pytest.mark.parametrize("name, resolution, ranks, theta, share", GRAVITY_TREES,
-                         ids=[f"{g[0]}-{g[1]}-{g[2]}ranks-theta{g[3]}" for g in GRAVITY_TREES])
-def test_distributed_gravity_tree_gives_one_process_forces(tmp_path, name, resolution, ranks,
-                                                           theta, share):
-    """Each rank builds the cells it owns and receives of the others' only
-    what its walk may open (fortran/gravity_mpi.f90): the state after a step
-    is one process's, bit for bit, and no rank receives more than `share` of
-    the others' particles."""
-    argv = ["ic", name, "--dim", "3", "--resolution", str(resolution), "--set", "t_end=0.01",
-            "--set", f"opening_angle={theta}", "--out", str(tmp_path / "ic.h5"),
+def _evrard_alone_and_on_ranks(tmp_path: Path, resolution: int, theta: float, t_end: float,
+                               ranks: int) -> subprocess.CompletedProcess:
+    """The Evrard sphere by `sphbench ic` at the opening angle, run on one
+    process and on `ranks`: the ranks' final state must be one process's."""
+    argv = ["ic", "evrard", "--dim", "3", "--resolution", str(resolution), "--set",
+            f"t_end={t_end}", "--set", f"opening_angle={theta}", "--out", str(tmp_path / "ic.h5"),
             "--namelist", str(tmp_path / "params.nml")]
     assert sphbench_main(argv) == 0
     param_file = tmp_path / "params.nml"
@@ -393,7 +389,19 @@ def test_distributed_gravity_tree_gives_one_process_forces(tmp_path, name, resol
     result = run_ranks(param_file, ranks)
     assert result.returncode == 0, result.stderr[-2000:]
     assert_identical(final_state(next(tmp_path.glob("*final.hdf5"))), expected,
-                     f"{name} on {ranks} ranks")
+                     f"evrard on {ranks} ranks, theta {theta}")
+    return result
+
+
+@pytest.mark.parametrize("resolution, ranks, theta, share", GRAVITY_TREES,
+                         ids=[f"evrard-{g[0]}-{g[1]}ranks-theta{g[2]}" for g in GRAVITY_TREES])
+def test_distributed_gravity_tree_gives_one_process_forces(tmp_path, resolution, ranks, theta,
+                                                           share):
+    """Each rank builds the cells it owns and receives of the others' only
+    what its walk may open (fortran/gravity_mpi.f90): the state after a step
+    is one process's, bit for bit, and no rank receives more than `share` of
+    the others' particles."""
+    result = _evrard_alone_and_on_ranks(tmp_path, resolution, theta, 0.01, ranks)
     line = re.search(r"particle records received mean (\d+), largest (\d+) \(of (\d+) particles\)"
                      r", summed directly mean (\d+)", result.stdout)
     assert line, result.stdout[-1500:]
@@ -406,17 +414,7 @@ def test_distributed_gravity_tree_gives_one_process_forces(tmp_path, name, resol
 def test_direct_summation_is_one_process_sum_on_three_ranks(tmp_path):
     """opening_angle = 0 sums every pair directly: every node is opened for
     every rank, and the result is still one process's."""
-    argv = ["ic", "evrard", "--dim", "3", "--resolution", "6", "--set", "t_end=0.02",
-            "--set", "opening_angle=0.0", "--out", str(tmp_path / "ic.h5"),
-            "--namelist", str(tmp_path / "params.nml")]
-    assert sphbench_main(argv) == 0
-    param_file = tmp_path / "params.nml"
-    alone = run_ranks(param_file, None)
-    assert alone.returncode == 0, alone.stderr[-2000:]
-    expected = final_state(next(tmp_path.glob("*final.hdf5")))
-    result = run_ranks(param_file, 3)
-    assert result.returncode == 0, result.stderr[-2000:]
-    assert_identical(final_state(next(tmp_path.glob("*final.hdf5"))), expected, "theta 0")
+    result = _evrard_alone_and_on_ranks(tmp_path, 6, 0.0, 0.02, 3)
     line = re.search(r"particle records received mean (\d+), largest (\d+) \(of (\d+)",
                      result.stdout)
     # Every rank receives every particle of the others.
