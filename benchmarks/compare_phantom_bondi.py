@@ -54,6 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from sphbench.cases import load_case
+from sphbench.cli import _parse_sets
 from sphbench.codes.phantom import set_input_values
 from sphbench.core import Simulation
 from sphbench.problems import bondi
@@ -212,7 +213,7 @@ def main(argv=None) -> int:
                         help="a parameter of sphbench's runs (e.g. kernel=M4)")
     args = parser.parse_args(argv)
     case = load_case("bondi")
-    ours = dict(item.split("=", 1) for item in args.set)
+    ours = _parse_sets(args.set)
     params = case.with_overrides({**OVERRIDES, **ours})
     rows = []
     with tempfile.TemporaryDirectory(prefix="phantom-bondi-") as scratch:

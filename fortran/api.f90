@@ -57,7 +57,7 @@ contains
                        free_fall_factor, orbit_factor, external_potential, potential_mass, &
                        potential_centre, schwarzschild_radius, pairs_per_thread, metric, &
                        black_hole_mass, black_hole_spin, test_particles, frame_velocity, &
-                       energy_variable, status, message)
+                       energy_variable, accretion_radius, status, message)
     integer(c_int), intent(in) :: ndim, kernel, h_max_iterations, formulation, physics
     integer(c_int), intent(in) :: self_gravity, softening, external_potential
     real(c_double), intent(in) :: gravitational_constant, opening_angle, softening_length
@@ -65,6 +65,7 @@ contains
     real(c_double), intent(in) :: potential_centre(3), schwarzschild_radius, pairs_per_thread
     integer(c_int), intent(in) :: metric, test_particles, energy_variable
     real(c_double), intent(in) :: black_hole_mass, black_hole_spin, frame_velocity(3)
+    real(c_double), intent(in) :: accretion_radius
     integer(c_int), intent(in) :: sr_dissipation, cond_signal
     integer(c_int), intent(in) :: av_switch, cond_switch, gradient, volume, reconstruction
     real(c_double), intent(in) :: volume_exponent
@@ -123,6 +124,7 @@ contains
     opt%black_hole_spin = black_hole_spin
     opt%test_particles = test_particles /= 0
     opt%frame_velocity = frame_velocity
+    opt%accretion_radius = accretion_radius
     call driver_configure(opt, stat, message)
     status = stat
   end subroutine configure
@@ -303,7 +305,8 @@ contains
   !> One special-relativistic kick-drift-kick step of length dt, in place.
   subroutine sr_step(dt, ndim, n, x, v, acc, mass, u, dudt, h, rho, omega, pressure, &
                      sound_speed, alpha, alpha_u, divv, potential, frozen, momentum, energy, &
-                     dt_courant, dt_force, h_iterations, status, message)
+                     dt_courant, dt_force, h_iterations, absorbed, energy_released, status, &
+                     message)
     real(c_double), intent(in) :: dt
     integer(c_int), intent(in) :: ndim, n
     real(c_double), intent(inout) :: x(ndim, n), v(ndim, n), acc(ndim, n)
@@ -313,6 +316,10 @@ contains
     integer(c_int), intent(inout) :: frozen(n)
     real(c_double), intent(inout) :: momentum(ndim, n), energy(n)
     real(c_double), intent(out) :: dt_courant, dt_force
+    !> GR accretion radius: particles the drift took inside it (removed by
+    !> the caller) and the energy the gas left gave up (sph_sr_step).
+    integer(c_int), intent(out) :: absorbed
+    real(c_double), intent(out) :: energy_released
     integer(c_int), intent(out) :: h_iterations, status
     character(len=256), intent(out) :: message
     type(step_info_t) :: info
@@ -325,6 +332,8 @@ contains
     dt_courant = info%dt_courant
     dt_force = info%dt_force
     h_iterations = info%h_iterations
+    absorbed = info%absorbed
+    energy_released = info%energy_released
   end subroutine sr_step
 
   !> The rates and time-step limits of the current relativistic state again

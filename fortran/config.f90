@@ -171,6 +171,9 @@ module sph_config
     logical :: test_particles = .false.
     !> metric = moving-frame: the frame's velocity V (|V| < 1).
     real(dp) :: frame_velocity(3) = 0.0_dp
+    !> GR gas: a particle whose (spheroidal) radius falls below this after a
+    !> step's drift leaves the run there (0: none); see sph_sr_step.
+    real(dp) :: accretion_radius = 0.0_dp
   end type sph_options_t
 
   public :: validate_options, uses_cullen_dehnen, implied_neighbours
@@ -323,6 +326,13 @@ contains
                (opt%metric /= METRIC_MINKOWSKI .or. opt%test_particles)) then
         call set_error(status, message, SPH_ERR_INPUT, &
                        'metric and test_particles need physics = general-relativistic')
+      else if (.not. (ieee_is_finite(opt%accretion_radius) .and. &
+                      opt%accretion_radius >= 0.0_dp)) then
+        call set_error(status, message, SPH_ERR_INPUT, 'accretion_radius must be >= 0')
+      else if (opt%accretion_radius > 0.0_dp .and. &
+               opt%physics /= PHYSICS_GENERAL_RELATIVISTIC) then
+        call set_error(status, message, SPH_ERR_INPUT, &
+                       'accretion_radius needs physics = general-relativistic')
       else if (opt%metric == METRIC_MINKOWSKI .or. opt%metric == METRIC_MOVING_FRAME) then
         return
       else if (opt%ndim /= 3) then

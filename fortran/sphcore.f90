@@ -500,6 +500,7 @@ contains
     o%black_hole_spin = p%black_hole_spin
     o%test_particles = p%test_particles
     o%frame_velocity = p%frame_velocity
+    o%accretion_radius = p%accretion_radius
     call choose('metric', p%metric, [character(len=24) :: 'minkowski', 'schwarzschild', 'kerr', &
                                      'moving-frame'], &
                 [METRIC_MINKOWSKI, METRIC_SCHWARZSCHILD, METRIC_KERR, METRIC_MOVING_FRAME], o%metric)
@@ -1548,7 +1549,8 @@ contains
     logical, allocatable :: inside(:)
     type(exact_sum_t) :: gone(8)
     real(dp) :: x3(3), s3(3), terms(8)
-    integer :: a, k, left, removed
+    integer :: a, k, left, removed, absorbed_in_step
+    character(len=120) :: text
     allocate (inside(n))
     do a = 1, n
       x3 = 0.0_dp
@@ -1584,9 +1586,26 @@ contains
     accreted_total = accreted_total + removed
     keep = pack([(a, a=1, n)], .not. inside)
     call keep_particles(keep)
-    ! The others' rates without them, each keeping its entropy; the energy
-    ! that takes from them is the boundary's (sph_sr_step's sr_rates;
-    ! Simulation._absorb).
+    ! Gas with epsilon left within the step, at its drift (sph_sr_step's
+    ! absorb_after_drift): the step evaluated the others without it and left
+    ! it S and epsilon of the half step; the energy the gas next to it gave up
+    ! to keep its entropy is in info (summed over the ranks).
+    if (.not. par%test_particles .and. par%energy_variable /= 'entropy') then
+      ! Over all ranks: particles may have changed rank since the step.
+      absorbed_in_step = info%absorbed
+      if (distributed) absorbed_in_step = global_sum_int(dom, absorbed_in_step)
+      if (removed /= absorbed_in_step) then
+        write (text, '(a,i0,a,i0,a)') 'the step absorbed ', absorbed_in_step, &
+          ' particles but ', removed, ' lie inside the accretion radius'
+        call die(EXIT_RUN_FAILED, trim(text))
+      end if
+      absorbed(2) = absorbed(2) + info%energy_released
+      if (distributed) dom%owned = n
+      return
+    end if
+    ! Test particles and gas with the entropy variable: the others' rates
+    ! without them, each keeping its entropy; the energy that takes from them
+    ! is the boundary's (sph_sr_step's sr_rates; Simulation._absorb).
     if (distributed) then
       dom%owned = n
       call with_halo(initial=.true., rates=.true.)

@@ -48,7 +48,8 @@ module sph_sr_step
   use sph_kinds, only: dp
   use sph_errors, only: SPH_OK, SPH_ERR_STATE, SPH_ERR_INPUT, &
                         SPH_ERR_MEMORY, SPH_ERR_CONVERGENCE, set_error
-  use sph_config, only: sph_options_t, BOUNDARY_MIRROR, PHYSICS_SPECIAL_RELATIVISTIC, &
+  use sph_config, only: sph_options_t, BOUNDARY_MIRROR, BOUNDARY_PERIODIC, &
+                        PHYSICS_SPECIAL_RELATIVISTIC, &
                         PHYSICS_GENERAL_RELATIVISTIC, ENERGY_VARIABLE_ENTROPY
   use sph_kernels, only: kernel_support
   use sph_neighbours, only: cell_grid_t, grid_frame_t, build_grid, check_search_radius, &
@@ -84,9 +85,14 @@ module sph_sr_step
     ! the state on entry; dN/dt of the force pass (entropy_rates).
     real(dp), allocatable :: entropy(:), theta_guess(:), density_rate(:)
     integer, allocatable :: failure(:)
+    ! The accretion radius within a step (absorb_after_drift): the baryon
+    ! numbers with the absorbed particles' zero, the frozen flags with theirs
+    ! set, and whether a particle's kernel reached an absorbed one (1) or not.
+    real(dp), allocatable :: nu(:), near_absorbed(:), eps_kept(:)
+    integer, allocatable :: excluded(:)
   end type sr_workspace_t
 
-  type(sr_workspace_t), save :: work
+  type(sr_workspace_t), save, target :: work
 
   !> What local_state needs of the metric at one point.
   type :: metric_point_t
@@ -190,8 +196,11 @@ contains
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     class(halo_exchanger_t), intent(inout), optional :: exchanger
+    type(particle_state_t) :: evaluated
+    type(exact_sum_t) :: released(1)
+    integer, allocatable :: absorbed(:)
     integer :: a, nd, axis
-    logical :: general, entropy
+    logical :: general, entropy, accreting
 
     info = step_info_t()
     call check_time_step(opt, dt, status, message)
@@ -203,7 +212,16 @@ contains
     ! The entropy variable: K_n from the state; eps_half then holds K (and
     ! `energy` the predicted K until recover_range turns it into epsilon).
     entropy = opt%energy_variable == ENERGY_VARIABLE_ENTROPY
-    if (entropy) call store_entropy(opt, s)
+    ! Gas with epsilon as its energy variable leaves through the accretion
+    ! radius within the step (absorb_after_drift).  With the entropy variable
+    ! the caller removes it after the step and has the rates evaluated again
+    ! (sr_rates): the energy the gas left gives up then is the difference of
+    ! two recoveries at fixed K, which needs N* with and without the absorbed.
+    ! Test particles have no pair terms: the caller removes them.
+    accreting = general .and. opt%accretion_radius > 0.0_dp .and. &
+                .not. (opt%test_particles .or. entropy)
+    ! K_n is also what the gas next to an absorbed particle keeps.
+    if (entropy .or. accreting) call store_entropy(opt, s)
 
     do a = 1, s%n
       if (s%frozen(a) /= 0) then
@@ -258,12 +276,24 @@ contains
     end do
     call wrap_periodic(opt, s%n, s%x)
 
+    ! The rest of the step evaluates `evaluated`: the state itself, or with an
+    ! accretion radius that the drift crossed, the state in which the
+    ! particles inside are frozen and massless (absorb_after_drift).
+    evaluated = s
+    if (accreting) then
+      call absorb_after_drift(opt, s, momentum, energy, absorbed, info%absorbed)
+      if (size(absorbed) > 0 .or. present(exchanger)) then
+        evaluated%mass => work%nu
+        evaluated%frozen => work%excluded
+      end if
+    end if
+
     ! Predicted S, epsilon at the end of the step (kept in `momentum` and
     ! `energy` until the second kick; the half-step values are in work).  In
     ! GR the kick is split: the hydrodynamic rate of the last evaluation and
     ! the metric's at (x_n+1, S_n+1/2) (see metric_kick_drift).
     do a = 1, s%n
-      if (s%frozen(a) /= 0) cycle
+      if (evaluated%frozen(a) /= 0) cycle
       if (general) then
         momentum(1:nd, a) = work%s_half(1:nd, a) &
                             + 0.5_dp*dt*(work%hydro_acc(1:nd, a) + work%metric_end(1:nd, a))
@@ -277,13 +307,25 @@ contains
 
     ! d(div v)/dt of the Cullen & Dehnen switch is differenced across the step.
     work%divv_old(1:s%n) = s%divv(1:s%n)
-    call evaluate_rates(opt, s, momentum, energy, work%v_half, info, status, message, exchanger)
+    if (accreting) then
+      call density_pass(opt, evaluated, work%v_half, info, status, message, exchanger, absorbed)
+      if (status /= SPH_OK) return
+      call keep_entropy_near(opt, evaluated, momentum, energy, released(1), status, message)
+      if (present(exchanger)) call exchanger%agree(status, message)
+      if (status /= SPH_OK) return
+      if (present(exchanger)) call exchanger%sum_over_processes(released)
+      info%energy_released = exact_value(released(1))
+      call rates_at_density(opt, evaluated, momentum, energy, status, message, exchanger)
+    else
+      call evaluate_rates(opt, evaluated, momentum, energy, work%v_half, info, status, message, &
+                          exchanger)
+    end if
     if (status /= SPH_OK) return
     ! The second kick takes the new hydrodynamic rate (and F_g at x_n+1, S_n+1/2).
-    if (general) call split_rates(opt, s)
+    if (general) call split_rates(opt, evaluated)
 
     do a = 1, s%n
-      if (s%frozen(a) /= 0) cycle
+      if (evaluated%frozen(a) /= 0) cycle
       if (general) then
         momentum(1:nd, a) = work%s_half(1:nd, a) &
                             + 0.5_dp*dt*(work%hydro_acc(1:nd, a) + work%metric_end(1:nd, a))
@@ -292,15 +334,117 @@ contains
       end if
       energy(a) = work%eps_half(a) + 0.5_dp*dt*s%dudt(a)
     end do
-    call recover_range(opt, s, s%x, momentum, energy, s%rho, s%v, s%u, s%pressure, status, &
-                       message)
+    call recover_range(opt, evaluated, s%x, momentum, energy, s%rho, s%v, s%u, s%pressure, &
+                       status, message)
     if (status /= SPH_OK) return
-    call primitive_extras(opt, s)
+    call primitive_extras(opt, evaluated)
     if (.not. opt%test_particles) &
-      call update_switches(opt, s, dt, work%divv_old, work%shear2, work%sign_ratio, &
+      call update_switches(opt, evaluated, dt, work%divv_old, work%shear2, work%sign_ratio, &
                            work%laplacian_u)
-    call sr_timestep(opt, s, momentum, energy, info%dt_courant, info%dt_force)
+    call sr_timestep(opt, evaluated, momentum, energy, info%dt_courant, info%dt_force)
   end subroutine sr_advance
+
+  !> The accretion radius (GR gas): the particles that the drift took inside
+  !> it leave the run here, at x_n+1, before the evaluation there.  For the
+  !> rest of the step they are frozen and massless (work%excluded, work%nu),
+  !> so no pair term with them enters any sum: each of their former
+  !> neighbours has had the first half kick of every pair with them, as they
+  !> have, and gets no second one.  Their S_n+1/2 and epsilon_n+1/2 are left
+  !> in `momentum` and `energy` (the caller removes them after the step and
+  !> counts these as absorbed), so the totals close exactly, with one
+  !> evaluation per step (removing them after the step needed a second
+  !> evaluation of everyone's rates, to take their pair terms out of the
+  !> next half kick).  Gas with epsilon as its energy variable only (see
+  !> sr_advance).  `absorbed` lists them (halo copies too: their owners decide the same
+  !> from the same drift), `count` this process's.
+  subroutine absorb_after_drift(opt, s, momentum, energy, absorbed, count)
+    type(sph_options_t), intent(in) :: opt
+    type(particle_state_t), intent(in) :: s
+    real(dp), intent(inout) :: momentum(:, :), energy(:)
+    integer, allocatable, intent(out) :: absorbed(:)
+    integer, intent(out) :: count
+    type(metric_t) :: m
+    real(dp) :: x3(3)
+    integer :: a, k, nd
+    m = background_metric(opt)
+    nd = opt%ndim
+    work%excluded(1:s%n) = s%frozen(1:s%n)
+    work%nu(1:s%n) = s%mass(1:s%n)
+    do a = 1, s%n
+      x3 = 0.0_dp
+      x3(1:nd) = s%x(1:nd, a)
+      if (s%frozen(a) == 0 .and. spheroidal_radius(m, x3) < opt%accretion_radius) &
+        work%excluded(a) = -1
+    end do
+    absorbed = pack([(a, a=1, s%n)], work%excluded(1:s%n) == -1)
+    count = 0
+    do k = 1, size(absorbed)
+      a = absorbed(k)
+      if (a <= s%n - s%halo) count = count + 1
+      work%excluded(a) = 1
+      work%nu(a) = 0.0_dp
+      momentum(1:nd, a) = work%s_half(1:nd, a)
+      energy(a) = work%eps_half(a)
+    end do
+  end subroutine absorb_after_drift
+
+  !> Gas whose kernel reached a particle absorbed at this drift keeps its
+  !> entropy K_n (store_entropy) across the loss of that neighbour: its N*
+  !> drops at once, and with its predicted epsilon kept it would gain entropy
+  !> without any work done on it (u rises with the lost neighbour), its
+  !> pressure then pushing back on the inflow (measured before: the Bondi
+  !> inflow 2.5 % slow behind the boundary at 7200 particles).  epsilon
+  !> follows from (S, K_n, N*) (gr_recover_entropy); the energy that takes
+  !> from the gas, sum nu (epsilon_predicted - epsilon), is `released` (this
+  !> process's particles), and epsilon_n+1/2 moves with it so that the second
+  !> kick starts from the new state.  work%near_absorbed marks the gas
+  !> (density_pass; halo copies from their owners).
+  subroutine keep_entropy_near(opt, s, momentum, energy, released, status, message)
+    type(sph_options_t), intent(in) :: opt
+    type(particle_state_t), intent(inout) :: s
+    real(dp), intent(in) :: momentum(:, :)
+    real(dp), intent(inout) :: energy(:)
+    type(exact_sum_t), intent(inout) :: released
+    integer, intent(out) :: status
+    character(len=*), intent(out) :: message
+    type(metric_t) :: m
+    real(dp) :: g(0:3, 0:3), g_inverse(0:3, 0:3), sqrt_minus_g, x3(3), v3(3), s3(3)
+    real(dp) :: u, pressure, eps
+    integer :: a, nd
+    nd = opt%ndim
+    m = background_metric(opt)
+    !$omp parallel do default(shared) &
+    !$omp private(g, g_inverse, sqrt_minus_g, x3, v3, s3, u, pressure, eps) schedule(static)
+    do a = 1, s%n
+      work%failure(a) = RECOVER_OK
+      work%eps_kept(a) = energy(a)
+      if (s%frozen(a) /= 0 .or. work%near_absorbed(a) == 0.0_dp) cycle
+      x3 = 0.0_dp
+      x3(1:nd) = s%x(1:nd, a)
+      s3 = 0.0_dp
+      s3(1:nd) = momentum(1:nd, a)
+      v3 = 0.0_dp
+      v3(1:nd) = work%v_half(1:nd, a)
+      u = work%u_half(a)
+      pressure = work%p_half(a)
+      eps = energy(a)
+      call metric_at(m, x3, g, g_inverse, sqrt_minus_g)
+      call gr_recover_entropy(g_inverse, sqrt_minus_g, opt%gamma, s3, work%entropy(a), &
+                              s%rho(a), v3, u, pressure, work%theta_guess(a), eps, &
+                              work%failure(a))
+      work%eps_kept(a) = eps
+    end do
+    !$omp end parallel do
+    call first_failure(s%n - s%halo, status, message)
+    if (status /= SPH_OK) return
+    ! In particle order: the same sum for any number of threads.
+    do a = 1, s%n
+      if (work%near_absorbed(a) == 0.0_dp .or. s%frozen(a) /= 0) cycle
+      if (a <= s%n - s%halo) call exact_add(released, s%mass(a)*(energy(a) - work%eps_kept(a)))
+      work%eps_half(a) = work%eps_half(a) + (work%eps_kept(a) - energy(a))
+      energy(a) = work%eps_kept(a)
+    end do
+  end subroutine keep_entropy_near
 
   !> The rates and time-step limits of the current state again, S kept:
   !> N and its grad-h factor summed anew (div v from the current v), the
@@ -634,7 +778,7 @@ contains
   !> With an exchanger, the grid takes the frame of the whole set, the halo
   !> is skipped and then refreshed from its owners (N, Omega, h, div v);
   !> every process returns the status they agreed on.
-  subroutine density_pass(opt, s, v, info, status, message, exchanger)
+  subroutine density_pass(opt, s, v, info, status, message, exchanger, absorbed)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
     real(dp), intent(in) :: v(:, :)
@@ -642,6 +786,9 @@ contains
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
     class(halo_exchanger_t), intent(inout), optional :: exchanger
+    !> Particles that left the run at this drift (absorb_after_drift): then
+    !> work%near_absorbed marks the gas whose kernel reaches one of them.
+    integer, intent(in), optional :: absorbed(:)
     type(grid_frame_t) :: frame
     real(dp) :: support
     real(dp), allocatable :: fields(:, :)
@@ -655,15 +802,57 @@ contains
                            s%rho, s%omega, work%kappa, s%divv, work%shear2, work%matrix, &
                            work%velocity_gradient, work%failure, info%h_iterations, &
                            status, message, active=s%n - s%halo)
+    if (present(absorbed) .and. status == SPH_OK) &
+      call mark_near_absorbed(opt, s, support, absorbed, s%n - s%halo)
     if (.not. present(exchanger)) return
     call exchanger%agree(status, message)
     if (status /= SPH_OK) return
-    ! The relativistic pair terms need no per-particle matrices: kappa only.
-    allocate (fields(1, s%n))
+    ! The relativistic pair terms need no per-particle matrices: kappa only
+    ! (and the marks of the accretion radius, which need the owners' h).
+    if (present(absorbed)) then
+      allocate (fields(2, s%n))
+      fields(2, :) = work%near_absorbed(1:s%n)
+    else
+      allocate (fields(1, s%n))
+    end if
     fields(1, :) = work%kappa(1:s%n)
     call exchanger%exchange_values(opt, s, fields, status, message)
     work%kappa(1:s%n) = fields(1, :)
+    if (present(absorbed)) work%near_absorbed(1:s%n) = fields(2, :)
   end subroutine density_pass
+
+  !> work%near_absorbed(a) = 1 for each of the first `active` particles
+  !> (not frozen) within its kernel's support (at its new h) of one of
+  !> `absorbed`, else 0: a direct search, as the absorbed are few (minimum
+  !> images on periodic axes).
+  subroutine mark_near_absorbed(opt, s, support, absorbed, active)
+    type(sph_options_t), intent(in) :: opt
+    type(particle_state_t), intent(in) :: s
+    real(dp), intent(in) :: support
+    integer, intent(in) :: absorbed(:), active
+    integer :: a, k, nd
+    real(dp) :: reach2, dx(3), length(3)
+    logical :: periodic(3)
+    nd = opt%ndim
+    periodic = opt%boundary == BOUNDARY_PERIODIC
+    length = opt%upper - opt%lower
+    work%near_absorbed(1:s%n) = 0.0_dp
+    if (size(absorbed) == 0) return
+    !$omp parallel do default(shared) private(k, reach2, dx) schedule(static)
+    do a = 1, active
+      if (s%frozen(a) /= 0) cycle
+      reach2 = (support*s%h(a))**2
+      do k = 1, size(absorbed)
+        dx(1:nd) = s%x(1:nd, a) - s%x(1:nd, absorbed(k))
+        where (periodic(1:nd)) dx(1:nd) = dx(1:nd) - length(1:nd)*anint(dx(1:nd)/length(1:nd))
+        if (sum(dx(1:nd)**2) < reach2) then
+          work%near_absorbed(a) = 1.0_dp
+          exit
+        end if
+      end do
+    end do
+    !$omp end parallel do
+  end subroutine mark_near_absorbed
 
   !> gamma, w, P and c of every particle from v, u and N (for the frozen
   !> ones also P, which recovery does not touch).
@@ -683,6 +872,15 @@ contains
         x3(1:nd) = s%x(1:nd, a)
         v3 = 0.0_dp
         v3(1:nd) = s%v(1:nd, a)
+        if (.not. s%mass(a) > 0.0_dp) then
+          ! A particle absorbed at this drift (absorb_after_drift): no state
+          ! at x_n+1 is recovered for it, and it weighs nothing in the sums.
+          work%lorentz(a) = 1.0_dp
+          s%pressure(a) = 0.0_dp
+          work%enthalpy(a) = 1.0_dp
+          s%sound_speed(a) = 0.0_dp
+          cycle
+        end if
         call metric_at(m, x3, g, g_inverse, sqrt_minus_g)
         work%lorentz(a) = generalised_lorentz(g, v3)
         if (opt%test_particles) then
@@ -1145,7 +1343,8 @@ contains
                   work%n_half, work%lorentz, work%enthalpy, work%signal_speed, work%shear2, &
                   work%kappa, work%matrix, work%velocity_gradient, work%failure, &
                   work%divv_old, work%laplacian_u, work%sign_ratio, work%entropy, &
-                  work%theta_guess, work%density_rate)
+                  work%theta_guess, work%density_rate, work%nu, work%near_absorbed, &
+                  work%eps_kept, work%excluded)
     end if
     allocate (work%s_half(ndim, n), work%v_half(ndim, n), work%hydro_acc(ndim, n), &
               work%metric_end(ndim, n), work%eps_half(n), work%u_half(n), &
@@ -1153,7 +1352,8 @@ contains
               work%signal_speed(n), work%shear2(n), work%kappa(n), &
               work%matrix(ndim*ndim, n), work%velocity_gradient(ndim*ndim, n), &
               work%failure(n), work%divv_old(n), work%laplacian_u(n), work%sign_ratio(n), &
-              work%entropy(n), work%theta_guess(n), work%density_rate(n), stat=alloc_stat)
+              work%entropy(n), work%theta_guess(n), work%density_rate(n), work%nu(n), &
+              work%near_absorbed(n), work%eps_kept(n), work%excluded(n), stat=alloc_stat)
     if (alloc_stat /= 0) then
       call set_error(status, message, SPH_ERR_MEMORY, 'cannot allocate the SR step workspace')
       return

@@ -56,6 +56,12 @@ module sph_step
     !> sum m Phi_self / 2, gas in the field of point masses and the
     !> external potential, sinks among themselves and in that potential.
     real(dp) :: potential_energy = 0.0_dp
+    !> GR accretion radius (sph_sr_step): this process's particles that the
+    !> step's drift took inside it, and the energy sum nu (epsilon_kept -
+    !> epsilon) the gas they left gave up to keep its entropy (over all
+    !> processes, an exact sum).
+    integer :: absorbed = 0
+    real(dp) :: energy_released = 0.0_dp
   end type step_info_t
 
   type :: workspace_t

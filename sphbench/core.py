@@ -288,6 +288,7 @@ class Options:
             int(bool(self.test_particles)),
             np.asarray(self.frame_velocity, dtype=np.float64),
             _choice("energy_variable", self.energy_variable, ENERGY_VARIABLES),
+            float(self.accretion_radius),
         )
         _raise_for_status(status, message)
         if not (math.isfinite(self.accretion_radius) and self.accretion_radius >= 0.0):
@@ -538,6 +539,10 @@ class StepInfo:
     """Free-fall and point-mass orbit criteria (inf without them)."""
     potential_energy: float = 0.0
     """Gravitational potential energy of the state (self-gravity, sinks, external)."""
+    absorbed: int = 0
+    """GR gas: particles the step's drift took inside the accretion radius."""
+    energy_released: float = 0.0
+    """GR gas: the energy the gas left by them gave up to keep its entropy."""
 
     @property
     def dt(self) -> float:
@@ -614,9 +619,14 @@ class Simulation:
             views = self.particles.relativistic_views()
             with _core_lock:
                 self._ensure_active()
-                dt_courant, dt_force, iterations, status, message = routine(*leading, *views)
+                *values, status, message = routine(*leading, *views)
             _raise_for_status(status, message, setup=setup)
-            return StepInfo(dt_courant, dt_force, iterations)
+            # sr_step also returns the accretion radius's count and energy.
+            dt_courant, dt_force, iterations, *absorption = values
+            info = StepInfo(dt_courant, dt_force, iterations)
+            if absorption:
+                info.absorbed, info.energy_released = int(absorption[0]), float(absorption[1])
+            return info
         views = self.particles.fortran_views() + self.sinks.fortran_views()
         with _core_lock:
             self._ensure_active()
@@ -647,14 +657,22 @@ class Simulation:
 
     def _absorb(self) -> None:
         """Remove the particles inside the accretion radius (general relativity),
-        adding their totals to ``absorbed`` so that the run's totals still close,
-        and evaluate the others' rates again without them, each gas particle keeping
-        its entropy K = P / n^Gamma while its N* falls with the lost neighbours; the
-        energy that takes from them counts as absorbed too (``fortran/sr_step.f90``,
-        sr_rates: the next kick then conserves the totals exactly)."""
+        adding their totals to ``absorbed`` so that the run's totals still close.
+        Gas left the run within the step, at its drift (``fortran/sr_step.f90``,
+        absorb_after_drift): the step evaluated the others without it and left it
+        S and epsilon of the half step, and the gas next to it kept its entropy
+        K = P / n^Gamma, the energy that took from it (``info.energy_released``)
+        counting as absorbed too.  Gas with the entropy variable and test particles
+        leave after the step, and the others' rates are evaluated again without
+        them (sr_rates: the gas left keeps K while its N* falls, the energy that
+        takes from it counted as absorbed; the totals then close at the next kick)."""
         p, o = self.particles, self.options
+        in_step = not o.test_particles and o.energy_variable != "entropy"
         inside = metric_values(p.x, o.metric, o.black_hole_mass, o.black_hole_spin,
                                o.frame_velocity)["radius"] < o.accretion_radius
+        if in_step and int(inside.sum()) != self.info.absorbed:
+            raise SphError(4, f"the step absorbed {self.info.absorbed} particles but "
+                              f"{int(inside.sum())} lie inside the accretion radius")
         if not inside.any():
             return
         if inside.all():
@@ -666,6 +684,9 @@ class Simulation:
         self.absorbed_indices.extend(int(i) for i in self.original_index[inside])
         self.particles = p.without(inside)
         self.original_index = self.original_index[~inside]
+        if in_step:
+            self.absorbed["energy"] += self.info.energy_released
+            return
         views = self.particles.relativistic_views()
         with _core_lock:
             self._ensure_active()

@@ -422,9 +422,10 @@ def test_sphcore_runs_the_moving_frame_tube_as_python_does(tmp_path):
 
 def test_absorbing_gas_keeps_the_totals_to_round_off():
     """Gas falling through the accretion radius (the Bondi set-up, 2.7k particles):
-    the rates are evaluated again without the absorbed particles (sr_rates), so
-    sum nu epsilon plus what was absorbed stays the same to round-off (with the
-    stale rates it drifted by 1e-4 in 30 steps)."""
+    it leaves the run at the step's drift, before the evaluation there, so no
+    pair term with it enters the second half kick, and sum nu epsilon plus what
+    was absorbed stays the same to round-off (with the stale rates of a removal
+    after the step it drifted by 1e-4 in 30 steps)."""
     from sphbench.problems import bondi
     case = load_case("bondi")
     particles, options = bondi.setup(case.parameters, case.options(case.parameters, 3), 9)
@@ -437,44 +438,57 @@ def test_absorbing_gas_keeps_the_totals_to_round_off():
     assert end["energy"] == pytest.approx(start["energy"], rel=1e-13)
 
 
+def _still_gas_with_a_hole(energy_variable: str = "energy"):
+    """A cubic lattice of gas at rest in a periodic box, flat space (the GR core
+    with the Minkowski metric), the particle at the origin inside the accretion
+    radius: nothing moves, so in a short step only the boundary changes anything."""
+    spacing = 0.25
+    axis = np.arange(-1.0, 1.0, spacing)
+    x = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
+    particles = Particles.create(x, np.zeros_like(x), mass=spacing**3, u=1.0, rho=1.0,
+                                 eta=1.2)
+    options = Options(ndim=3, physics="general-relativistic", metric="minkowski",
+                      kernel="M6", eta=1.2, alpha=0.0, alpha_min=0.0, alpha_max=0.0,
+                      beta=0.0, alpha_u=0.0, boundary=("periodic",) * 3,
+                      lower=(-1.0,) * 3, upper=(1.0,) * 3, accretion_radius=0.1,
+                      energy_variable=energy_variable)
+    return particles, options
+
+
 def test_absorption_keeps_the_entropy_of_the_gas_left():
-    """The accretion boundary: the gas left behind keeps its entropy K = P / n^Gamma
-    while its N* falls with the lost neighbours (with u kept instead it gained
-    entropy, most at the inner edge), S is unchanged, and the energy that takes
-    from it is counted as absorbed, so the totals still close."""
-    from sphbench.problems import bondi
-    case = load_case("bondi")
-    particles, options = bondi.setup(case.parameters, case.options(case.parameters, 3), 9)
+    """The accretion boundary within the step: the gas whose kernel reached the
+    particle absorbed at the drift keeps the entropy K = P / n^Gamma it had at
+    the start of the step while its N* falls with the lost neighbour (with
+    epsilon kept instead its u stayed and K rose by (Gamma - 1) dN*/N*); the
+    absorbed particle takes S and epsilon of the half step, and the energy the
+    gas gives up (info.energy_released > 0: the thinned gas cooled
+    adiabatically) counts as absorbed, so the totals close to round-off."""
+    particles, options = _still_gas_with_a_hole()
     sim = Simulation(particles, options)
-    for _ in range(3):
-        sim.step()
-    # One more step with the boundary held back, to look at it alone.
-    absorb, sim._absorb = sim._absorb, lambda: None
-    sim.step()
+
+    def entropy(p):                                # K in flat space
+        n = p.rho * np.sqrt(1.0 - np.sum(p.v**2, axis=1))
+        return (options.gamma - 1.0) * p.u / n ** (options.gamma - 1.0)
+
     before = sim.particles
-    radius = metric_values(before.x, "schwarzschild")["radius"]
-    left = radius >= options.accretion_radius
-
-    def entropy(q):
-        n = q.rho / bondi.lorentz_factor(q.x, q.v)
-        return (GAMMA_BONDI - 1.0) * q.u / n ** (GAMMA_BONDI - 1.0)
-
-    GAMMA_BONDI = options.gamma
-    k_before, n_before = entropy(before)[left], before.rho[left].copy()
-    momentum_before, energy_before = before.momentum[left].copy(), before.energy[left].copy()
-    absorbed_energy = sim.absorbed.get("energy", 0.0)
-    removed_energy = float(np.sum(before.mass[~left] * before.energy[~left]))
-    assert (~left).sum() >= 10
-    absorb()
+    k_before, n_before = entropy(before), before.rho.copy()
+    hole = np.flatnonzero(np.all(before.x == 0.0, axis=1))
+    removed_energy = float(np.sum(before.mass[hole] * before.energy[hole]))
+    sim.step(1e-9)
+    assert sim.absorbed_indices == [int(hole[0])] and sim.info.absorbed == 1
+    left = np.setdiff1d(np.arange(before.n), hole)
     after = sim.particles
-    changed = np.abs(after.rho / n_before - 1.0) > 1e-3
-    assert changed.sum() >= 10                      # neighbours of the removed ones
-    np.testing.assert_allclose(entropy(after), k_before, rtol=1e-11)
-    assert np.array_equal(after.momentum, momentum_before)
-    released = float(np.sum(after.mass * (energy_before - after.energy)))
-    assert released > 0.0                           # the thinned gas cooled adiabatically
-    assert sim.absorbed["energy"] - absorbed_energy == pytest.approx(removed_energy + released,
-                                                                     rel=1e-12)
+    thinned = after.rho / n_before[left] - 1.0
+    assert (thinned < -1e-3).sum() >= 26          # the hole's neighbours lost its weight
+    np.testing.assert_allclose(entropy(after), k_before[left], rtol=1e-8, equal_nan=False)
+    assert after.u.min() < 1.0 - 1e-4             # so their u fell
+    assert sim.info.energy_released > 0.0
+    assert sim.absorbed["energy"] == pytest.approx(removed_energy + sim.info.energy_released,
+                                                   rel=1e-14)
+    start, end = sim.initial, sim.conserved()
+    assert end["energy"] == pytest.approx(start["energy"], rel=1e-14)
+    for axis in range(3):
+        assert abs(end[f"momentum_{'xyz'[axis]}"]) < 1e-14
 
 
 def _cold_ring(tube_spacing: float = 1.0 / 3.0, u: float = 1e-6):
@@ -612,6 +626,63 @@ def test_entropy_variable_on_bondi_keeps_k_and_sphcore_runs_it_bit_for_bit(tmp_p
         assert np.array_equal(final[name], values), name
     with h5py.File(tmp_path / "ic_final.hdf5", "r") as f:
         assert f["Parameters"].attrs["energy_variable"] == b"entropy"
+        # Summed in another order (numpy's pairwise sums here).
+        np.testing.assert_allclose(f["RestartData"].attrs["AbsorbedTotals"][:2],
+                                   [sim.absorbed["mass"], sim.absorbed["energy"]], rtol=1e-13)
+    check(run_sphcore(with_entries(params, tmp_path / "b.nml", output_file="b_final.hdf5",
+                                   snapshot_prefix="b", t_end=0.5 * t_end)))
+    check(run_sphcore(with_entries(params, tmp_path / "c.nml", ic_file="b_final.hdf5",
+                                   output_file="c_final.hdf5", snapshot_prefix="c",
+                                   restart=True)))
+    assert_same_state(state(tmp_path / "c_final.hdf5"), final)
+
+
+def test_bondi_absorbs_within_the_step_and_sphcore_runs_it_bit_for_bit(tmp_path):
+    """Bondi (2976 particles, epsilon the energy variable), t = 1: the gas that
+    leaves within the steps gives the same bits on 1 and 2 threads and in any
+    memory order, the totals with the absorbed close to round-off, sphcore gives
+    Python's bits and the absorbed totals, and a restart continues bit for bit."""
+    import h5py
+    from sphbench.ic_export import set_up
+    from test_sphcore import SPHCORE, run_sphcore
+    from test_sphcore_sr import assert_same_state, check, state, with_entries
+    t_end = 1.0
+    ic = set_up("bondi", 3, 9, {"t_end": t_end})
+    assert ic.options.energy_variable == "energy"
+    runs = {}
+    permutation = np.random.default_rng(5).permutation(ic.particles.n)
+    # Each simulation steps its particles in place: each its own copy.
+    same = np.arange(ic.particles.n)
+    for label, particles, threads in (("1", ic.particles.reordered(same), 1),
+                                      ("2", ic.particles.reordered(same), 2),
+                                      ("shuffled", ic.particles.reordered(permutation), 2)):
+        sim = Simulation(particles, ic.options.with_(pairs_per_thread=0.0), threads=threads)
+        sim.run(t_end, stop_times=(0.5 * t_end,))      # sphcore's snapshot_interval
+        runs[label] = sim
+    sim = runs["1"]
+    assert len(sim.absorbed_indices) > 20
+    restore = np.argsort(permutation[runs["shuffled"].original_index])
+    for name in ("x", "momentum", "energy", "rho", "h"):
+        assert np.array_equal(getattr(runs["2"].particles, name),
+                              getattr(sim.particles, name)), name
+        assert np.array_equal(getattr(runs["shuffled"].particles, name)[restore],
+                              getattr(sim.particles, name)), name
+    assert runs["2"].absorbed == sim.absorbed
+    start, end = sim.initial, sim.conserved()
+    assert end["mass"] == pytest.approx(start["mass"], rel=1e-14)
+    assert end["energy"] == pytest.approx(start["energy"], rel=1e-13)
+
+    if SPHCORE is None:
+        pytest.skip("sphcore is not built")
+    params = _export_gr(tmp_path, t_end, case="bondi", resolution=9, log_every=0,
+                        snapshot_interval=0.5 * t_end)
+    check(run_sphcore(params, threads=2))
+    final = state(tmp_path / "ic_final.hdf5")
+    for name, values in (("Coordinates", sim.particles.x),
+                         ("CanonicalMomentum", sim.particles.momentum),
+                         ("CanonicalEnergy", sim.particles.energy)):
+        assert np.array_equal(final[name], values), name
+    with h5py.File(tmp_path / "ic_final.hdf5", "r") as f:
         # Summed in another order (numpy's pairwise sums here).
         np.testing.assert_allclose(f["RestartData"].attrs["AbsorbedTotals"][:2],
                                    [sim.absorbed["mass"], sim.absorbed["energy"]], rtol=1e-13)
