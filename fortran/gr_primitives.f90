@@ -125,11 +125,12 @@ contains
       p = 0.0_dp
       failure = RECOVER_OK
     else
-      call root_find(g_inverse, momentum, energy, k, gas_gamma, pressure, p, failure, iterations)
+      ! w and Q come back at the root (at P = 0 they are those above).
+      call root_find(g_inverse, momentum, energy, k, gas_gamma, pressure, p, w, q, failure, &
+                     iterations)
     end if
     if (failure /= RECOVER_OK) return
 
-    call enthalpy_at(g_inverse, momentum, energy, k, p, w, q, invariant)
     n = w/(k*q)
     theta = q/w
     do i = 1, 3
@@ -203,19 +204,22 @@ contains
     q = dot_product(g_inverse(0, :), p_low)
   end subroutine enthalpy_at
 
-  !> Newton-Raphson on f(P), bracketed: [0, P_high] with P_high doubled until f < 0.
-  pure subroutine root_find(g_inverse, momentum, energy, k, gas_gamma, guess, root, failure, &
-                            iterations)
+  !> Newton-Raphson on f(P), bracketed: [0, P_high] with P_high doubled until
+  !> f < 0.  w and Q are returned at the root: each iterate's enthalpy_at
+  !> serves both its convergence test and the next residual.
+  pure subroutine root_find(g_inverse, momentum, energy, k, gas_gamma, guess, root, w, q, &
+                            failure, iterations)
     real(dp), intent(in) :: g_inverse(0:3, 0:3), momentum(3), energy, k, gas_gamma, guess
-    real(dp), intent(out) :: root
+    real(dp), intent(out) :: root, w, q
     integer, intent(out) :: failure, iterations
-    real(dp) :: p_low, p_high, p_new, f, dfdp, tolerance, w, q, w2
+    real(dp) :: p_low, p_high, p_new, f, dfdp, tolerance, w2
     integer :: step
     iterations = 0
     p_low = 0.0_dp
     p_high = max((gas_gamma - 1.0_dp)*energy/k, tiny(1.0_dp))
     do step = 1, 200
-      call residual(g_inverse, momentum, energy, k, gas_gamma, p_high, f, dfdp)
+      call enthalpy_at(g_inverse, momentum, energy, k, p_high, w, q, w2)
+      call residual(g_inverse(0, 0), k, gas_gamma, p_high, w, q, f, dfdp)
       if (f < 0.0_dp) exit
       p_low = p_high
       p_high = 2.0_dp*p_high
@@ -223,10 +227,11 @@ contains
     root = guess
     if (.not. (ieee_is_finite(root) .and. root > p_low .and. root < p_high)) &
       root = 0.5_dp*(p_low + p_high)
+    call enthalpy_at(g_inverse, momentum, energy, k, root, w, q, w2)
     failure = RECOVER_NO_CONVERGENCE
     do step = 1, max_iterations
       iterations = step
-      call residual(g_inverse, momentum, energy, k, gas_gamma, root, f, dfdp)
+      call residual(g_inverse(0, 0), k, gas_gamma, root, w, q, f, dfdp)
       if (f > 0.0_dp) then
         p_low = root
       else if (f < 0.0_dp) then
@@ -251,16 +256,15 @@ contains
   end subroutine root_find
 
   !> f(P) = (Gamma - 1) n (w - 1) - Gamma P and, with dw/dP = Q k / w,
-  !> dn/dP = 1/w + w g^00 / Q^2:  df/dP = (Gamma - 1)[(2w - 1)/w + w (w - 1) g^00 / Q^2] - Gamma.
-  pure subroutine residual(g_inverse, momentum, energy, k, gas_gamma, pp, ff, dff)
-    real(dp), intent(in) :: g_inverse(0:3, 0:3), momentum(3), energy, k, gas_gamma, pp
+  !> dn/dP = 1/w + w g^00 / Q^2:  df/dP = (Gamma - 1)[(2w - 1)/w + w (w - 1) g^00 / Q^2] - Gamma,
+  !> from w and Q at P (enthalpy_at) and g^00.
+  pure subroutine residual(g00, k, gas_gamma, pp, w, q, ff, dff)
+    real(dp), intent(in) :: g00, k, gas_gamma, pp, w, q
     real(dp), intent(out) :: ff, dff
-    real(dp) :: w, q, w2, n
-    call enthalpy_at(g_inverse, momentum, energy, k, pp, w, q, w2)
+    real(dp) :: n
     n = w/(k*q)
     ff = (gas_gamma - 1.0_dp)*n*(w - 1.0_dp) - gas_gamma*pp
-    dff = (gas_gamma - 1.0_dp)*((2.0_dp*w - 1.0_dp)/w + w*(w - 1.0_dp)*g_inverse(0, 0)/q**2) &
-          - gas_gamma
+    dff = (gas_gamma - 1.0_dp)*((2.0_dp*w - 1.0_dp)/w + w*(w - 1.0_dp)*g00/q**2) - gas_gamma
   end subroutine residual
 
   !> A test particle (dust, w = 1): from U_i = S_i and g^mu_nu U_mu U_nu = -1,

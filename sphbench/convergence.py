@@ -10,7 +10,7 @@ import numpy as np
 from sphbench.cases import Case, load_case
 from sphbench.metrics import fit_convergence, fit_self_convergence
 from sphbench.problems import family
-from sphbench.processes import end_with_parent
+from sphbench.processes import end_with_parent, worker_context
 
 
 def _run_one(case_path: str, dim: int, resolution: int, threads: int, overrides: dict,
@@ -43,7 +43,7 @@ def converge(case: Case, dim: int, resolutions: list[int] | None = None, jobs: i
     args = [(str(case.path), dim, r, threads, overrides) for r in resolutions]
     if jobs > 1:
         with ProcessPoolExecutor(max_workers=jobs, initializer=end_with_parent,
-                                 initargs=(os.getpid(),)) as pool:
+                                 initargs=(os.getpid(),), mp_context=worker_context()) as pool:
             runs = list(pool.map(_run_one, *zip(*args, strict=True)))
     else:
         runs = []

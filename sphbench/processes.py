@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import multiprocessing
 import os
 import signal
 import sys
@@ -54,3 +55,13 @@ def end_with_parent(parent_pid: int) -> None:
     # kernel then reparented this process already, and no signal will come.
     if os.getppid() != parent_pid:
         os._exit(1)
+
+
+def worker_context():
+    """The start method of every worker pool: spawn, never fork.  libgomp is not
+    fork-safe: a child forked from a process that has run an OpenMP parallel
+    region waits forever at its own first one (its parent's thread team is
+    copied, its threads are not).  Measured: ``converge --jobs 2`` inside a
+    pytest worker that had stepped a simulation before hung in build_grid."""
+    return multiprocessing.get_context("spawn")
+

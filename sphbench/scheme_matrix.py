@@ -28,7 +28,7 @@ import numpy as np
 
 from sphbench.cases import load_case
 from sphbench.metrics import fit_convergence
-from sphbench.processes import end_with_parent
+from sphbench.processes import end_with_parent, worker_context
 from sphbench.schemes import SCHEMES
 
 #: (case, dimension, metrics shown) of the matrix.
@@ -161,7 +161,7 @@ def run_matrix(out_dir: str | Path, cases: list[str] | None = None,
     # Largest runs first, so that the pool ends with the short ones.
     order = sorted(todo, key=lambda r: -r[3] ** r[1])
     with ProcessPoolExecutor(max_workers=max(1, jobs), initializer=end_with_parent,
-                             initargs=(os.getpid(),)) as pool:
+                             initargs=(os.getpid(),), mp_context=worker_context()) as pool:
         futures = [pool.submit(_run_one, name, dim, scheme, resolution,
                                str(_run_dir(out, name, dim, scheme, resolution)))
                    for name, dim, scheme, resolution in order]

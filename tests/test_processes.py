@@ -72,3 +72,43 @@ def test_kill_9_of_the_parent_leaves_no_worker(tmp_path, command):
     if command[0] == "nightly":
         proc = sphbench("nightly", "--no-report", env=env, cwd=tmp_path, check_rc=0)
         assert "marked interrupted run(s) 1 as aborted" in proc.stdout
+
+
+#: Workers of sphbench's pools (worker_context) stepping on two threads each,
+#: started by a process that has run the core's OpenMP regions on two threads.
+_POOL_AFTER_OPENMP = """
+from concurrent.futures import ProcessPoolExecutor
+import numpy as np
+from sphbench.core import Options, Particles, Simulation
+from sphbench.processes import worker_context
+
+
+def steps(threads):
+    x = np.linspace(0.0, 1.0, 400, endpoint=False)[:, None]
+    particles = Particles.create(x, np.zeros_like(x), mass=1.0 / 400, u=1.0, rho=1.0, eta=1.2)
+    options = Options(ndim=1, boundary=("periodic", "open", "open"), lower=(0.0, 0.0, 0.0),
+                      upper=(1.0, 1.0, 1.0), pairs_per_thread=0.0)
+    sim = Simulation(particles, options, threads=threads)
+    sim.step()
+    return sim.steps
+
+
+if __name__ == "__main__":
+    steps(2)
+    with ProcessPoolExecutor(max_workers=2, mp_context=worker_context()) as pool:
+        print("steps", sum(pool.map(steps, [2, 2])))
+"""
+
+
+def test_worker_pools_start_after_openmp_ran_in_the_parent(tmp_path):
+    """The pools of ``converge --jobs`` and the scheme matrix in a process that
+    has already stepped a simulation: workers forked from it waited forever at
+    their first parallel region (libgomp's thread team is copied, its threads
+    are not; the nightly tier's convergence studies inside a pytest worker hung
+    so, in the polytrope's relaxation); spawned workers run."""
+    script = tmp_path / "pool.py"
+    script.write_text(_POOL_AFTER_OPENMP)
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "steps 2" in done.stdout
