@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from sphbench.cases import Case
-from sphbench.core import Simulation, max_threads
+from sphbench.core import Simulation, max_threads, set_threads
 from sphbench.ics.budget import ParticleBudgetError
 from sphbench.problems import family
 from sphbench.snapshot import write_snapshot
@@ -131,7 +131,15 @@ def run_case(case: Case, dim: int, resolution: int | None = None, threads: int |
         raise ValueError(f"t_end must be a finite, non-negative number (0: analyse the "
                          f"initial state), got {t_end!r}")
     t_end = float(t_end)
-    particles, options, sinks = setup_problem(module, params, options, resolution)
+    # The set-up (a relaxation, a glass) runs on the threads the run is given:
+    # `converge --jobs 2` gives each worker one.
+    previous = max_threads()
+    if threads is not None:
+        set_threads(threads)
+    try:
+        particles, options, sinks = setup_problem(module, params, options, resolution)
+    finally:
+        set_threads(previous)
 
     out = Path(out_dir) if out_dir is not None else None
     record = recorded_parameters(case, params, dim, resolution)

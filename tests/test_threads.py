@@ -79,3 +79,27 @@ def test_team_size_changes_no_result():
         runs.append(particles)
     for name in FIELDS:
         assert np.array_equal(getattr(runs[0], name), getattr(runs[1], name)), name
+
+
+def test_set_up_runs_on_the_threads_the_run_is_given(monkeypatch):
+    """run_case(threads=1): the polytrope's relaxation, a simulation of its own
+    made without a thread count, runs on one thread too (as ``converge --jobs``
+    promises each worker)."""
+    from sphbench.problems import polytrope
+    from sphbench.runner import run_case
+    seen = []
+    real = polytrope.Simulation
+
+    def recording(*args, **kwargs):
+        seen.append(max_threads())
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(polytrope, "Simulation", recording)
+    before = max_threads()
+    set_threads(2)
+    try:
+        run_case(load_case("polytrope"), 3, resolution=4, threads=1,
+                 overrides={"t_end": 0.0, "relax_time": 0.01})
+        assert seen == [1]
+    finally:
+        set_threads(before)
