@@ -310,7 +310,8 @@ contains
     if (accreting) then
       call density_pass(opt, evaluated, work%v_half, info, status, message, exchanger, absorbed)
       if (status /= SPH_OK) return
-      call keep_entropy_near(opt, evaluated, momentum, energy, released(1), status, message)
+      call energy_at_entropy(opt, evaluated, momentum, energy, released(1), status, message, &
+                             near_absorbed=.true.)
       if (present(exchanger)) call exchanger%agree(status, message)
       if (status /= SPH_OK) return
       if (present(exchanger)) call exchanger%sum_over_processes(released)
@@ -388,63 +389,6 @@ contains
     end do
   end subroutine absorb_after_drift
 
-  !> Gas whose kernel reached a particle absorbed at this drift keeps its
-  !> entropy K_n (store_entropy) across the loss of that neighbour: its N*
-  !> drops at once, and with its predicted epsilon kept it would gain entropy
-  !> without any work done on it (u rises with the lost neighbour), its
-  !> pressure then pushing back on the inflow (measured before: the Bondi
-  !> inflow 2.5 % slow behind the boundary at 7200 particles).  epsilon
-  !> follows from (S, K_n, N*) (gr_recover_entropy); the energy that takes
-  !> from the gas, sum nu (epsilon_predicted - epsilon), is `released` (this
-  !> process's particles), and epsilon_n+1/2 moves with it so that the second
-  !> kick starts from the new state.  work%near_absorbed marks the gas
-  !> (density_pass; halo copies from their owners).
-  subroutine keep_entropy_near(opt, s, momentum, energy, released, status, message)
-    type(sph_options_t), intent(in) :: opt
-    type(particle_state_t), intent(inout) :: s
-    real(dp), intent(in) :: momentum(:, :)
-    real(dp), intent(inout) :: energy(:)
-    type(exact_sum_t), intent(inout) :: released
-    integer, intent(out) :: status
-    character(len=*), intent(out) :: message
-    type(metric_t) :: m
-    real(dp) :: g(0:3, 0:3), g_inverse(0:3, 0:3), sqrt_minus_g, x3(3), v3(3), s3(3)
-    real(dp) :: u, pressure, eps
-    integer :: a, nd
-    nd = opt%ndim
-    m = background_metric(opt)
-    !$omp parallel do default(shared) &
-    !$omp private(g, g_inverse, sqrt_minus_g, x3, v3, s3, u, pressure, eps) schedule(static)
-    do a = 1, s%n
-      work%failure(a) = RECOVER_OK
-      work%eps_kept(a) = energy(a)
-      if (s%frozen(a) /= 0 .or. work%near_absorbed(a) == 0.0_dp) cycle
-      x3 = 0.0_dp
-      x3(1:nd) = s%x(1:nd, a)
-      s3 = 0.0_dp
-      s3(1:nd) = momentum(1:nd, a)
-      v3 = 0.0_dp
-      v3(1:nd) = work%v_half(1:nd, a)
-      u = work%u_half(a)
-      pressure = work%p_half(a)
-      eps = energy(a)
-      call metric_at(m, x3, g, g_inverse, sqrt_minus_g)
-      call gr_recover_entropy(g_inverse, sqrt_minus_g, opt%gamma, s3, work%entropy(a), &
-                              s%rho(a), v3, u, pressure, work%theta_guess(a), eps, &
-                              work%failure(a))
-      work%eps_kept(a) = eps
-    end do
-    !$omp end parallel do
-    call first_failure(s%n - s%halo, status, message)
-    if (status /= SPH_OK) return
-    ! In particle order: the same sum for any number of threads.
-    do a = 1, s%n
-      if (work%near_absorbed(a) == 0.0_dp .or. s%frozen(a) /= 0) cycle
-      if (a <= s%n - s%halo) call exact_add(released, s%mass(a)*(energy(a) - work%eps_kept(a)))
-      work%eps_half(a) = work%eps_half(a) + (work%eps_kept(a) - energy(a))
-      energy(a) = work%eps_kept(a)
-    end do
-  end subroutine keep_entropy_near
 
   !> The rates and time-step limits of the current state again, S kept:
   !> N and its grad-h factor summed anew (div v from the current v), the
@@ -550,7 +494,17 @@ contains
   !> epsilon of every moving particle from its S, the stored K and the new N*
   !> (gr_recover_entropy); released += sum nu (epsilon_old - epsilon_new) over
   !> this process's particles.
-  subroutine energy_at_entropy(opt, s, momentum, energy, released, status, message)
+  !>
+  !> With `near_absorbed` only of the gas whose kernel reached a particle
+  !> absorbed at this drift (work%near_absorbed; halo copies from their
+  !> owners), K being K_n of the step's start (store_entropy): its N* drops at
+  !> once with the lost neighbour, and with its predicted epsilon kept it would
+  !> gain entropy without any work done on it (u rises), its pressure then
+  !> pushing back on the inflow (measured before: the Bondi inflow 2.5 % slow
+  !> behind the boundary at 7200 particles).  epsilon_n+1/2 moves with the
+  !> change, so that the second kick starts from the new state.
+  subroutine energy_at_entropy(opt, s, momentum, energy, released, status, message, &
+                               near_absorbed)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(inout) :: s
     real(dp), intent(in) :: momentum(:, :)
@@ -558,20 +512,27 @@ contains
     type(exact_sum_t), intent(inout) :: released
     integer, intent(out) :: status
     character(len=*), intent(out) :: message
+    logical, intent(in), optional :: near_absorbed
     type(metric_t) :: m
     real(dp) :: g(0:3, 0:3), g_inverse(0:3, 0:3), sqrt_minus_g, x3(3), v3(3), s3(3)
     real(dp) :: u, pressure, eps
     integer :: a, nd
+    logical :: near_only
     status = SPH_OK
     message = ''
     nd = opt%ndim
+    near_only = .false.
+    if (present(near_absorbed)) near_only = near_absorbed
     m = background_metric(opt)
     !$omp parallel do default(shared) &
     !$omp private(g, g_inverse, sqrt_minus_g, x3, v3, s3, u, pressure, eps) schedule(static)
     do a = 1, s%n
       work%failure(a) = RECOVER_OK
-      work%eps_half(a) = energy(a)
+      work%eps_kept(a) = energy(a)
       if (s%frozen(a) /= 0) cycle
+      if (near_only) then
+        if (work%near_absorbed(a) == 0.0_dp) cycle
+      end if
       x3 = 0.0_dp
       x3(1:nd) = s%x(1:nd, a)
       s3 = 0.0_dp
@@ -584,14 +545,16 @@ contains
       call gr_recover_entropy(g_inverse, sqrt_minus_g, opt%gamma, s3, work%entropy(a), &
                               s%rho(a), v3, u, pressure, work%theta_guess(a), eps, &
                               work%failure(a))
-      work%eps_half(a) = eps
+      work%eps_kept(a) = eps
     end do
     !$omp end parallel do
     call first_failure(s%n - s%halo, status, message)
     if (status /= SPH_OK) return
+    ! In particle order: the same sum for any number of threads.
     do a = 1, s%n
-      if (a <= s%n - s%halo) call exact_add(released, s%mass(a)*(energy(a) - work%eps_half(a)))
-      energy(a) = work%eps_half(a)
+      if (a <= s%n - s%halo) call exact_add(released, s%mass(a)*(energy(a) - work%eps_kept(a)))
+      if (near_only) work%eps_half(a) = work%eps_half(a) + (work%eps_kept(a) - energy(a))
+      energy(a) = work%eps_kept(a)
     end do
   end subroutine energy_at_entropy
 
