@@ -589,15 +589,43 @@ def test_bad_energy_variables_are_named(change, text):
         Simulation(particles, options)
 
 
+def _sphcore_runs_bondi_as_python(tmp_path, sim, t_end: float, sets: dict) -> None:
+    """sphcore on the Bondi set-up at resolution 9 to t_end (a snapshot half-way,
+    2 threads) gives `sim`'s bits and absorbed totals, and a restart from the
+    half-way snapshot continues bit for bit."""
+    import h5py
+    from test_sphcore import SPHCORE, run_sphcore
+    from test_sphcore_sr import assert_same_state, check, state, with_entries
+    if SPHCORE is None:
+        pytest.skip("sphcore is not built")
+    params = _export_gr(tmp_path, t_end, case="bondi", resolution=9, sets=sets, log_every=0,
+                        snapshot_interval=0.5 * t_end)
+    check(run_sphcore(params, threads=2))
+    final = state(tmp_path / "ic_final.hdf5")
+    for name, values in (("Coordinates", sim.particles.x),
+                         ("CanonicalMomentum", sim.particles.momentum),
+                         ("CanonicalEnergy", sim.particles.energy)):
+        assert np.array_equal(final[name], values), name
+    with h5py.File(tmp_path / "ic_final.hdf5", "r") as f:
+        variable = sets.get("energy_variable", "energy").encode()
+        assert f["Parameters"].attrs["energy_variable"] == variable
+        # Summed in another order (numpy's pairwise sums here).
+        np.testing.assert_allclose(f["RestartData"].attrs["AbsorbedTotals"][:2],
+                                   [sim.absorbed["mass"], sim.absorbed["energy"]], rtol=1e-13)
+    check(run_sphcore(with_entries(params, tmp_path / "b.nml", output_file="b_final.hdf5",
+                                   snapshot_prefix="b", t_end=0.5 * t_end)))
+    check(run_sphcore(with_entries(params, tmp_path / "c.nml", ic_file="b_final.hdf5",
+                                   output_file="c_final.hdf5", snapshot_prefix="c",
+                                   restart=True)))
+    assert_same_state(state(tmp_path / "c_final.hdf5"), final)
+
+
 def test_entropy_variable_on_bondi_keeps_k_and_sphcore_runs_it_bit_for_bit(tmp_path):
     """Bondi (2976 particles) with energy_variable = entropy, t = 1: every particle
     left keeps K = P / n^Gamma to round-off through the steps and the absorptions
     (no dissipation), the totals with the absorbed close to the integrator's error;
     sphcore gives Python's bits and a restart continues bit for bit."""
-    import h5py
     from sphbench.ic_export import set_up
-    from test_sphcore import SPHCORE, run_sphcore
-    from test_sphcore_sr import assert_same_state, check, state, with_entries
     t_end = 1.0
     sets = {"energy_variable": "entropy"}
     ic = set_up("bondi", 3, 9, {"t_end": t_end, **sets})
@@ -614,27 +642,7 @@ def test_entropy_variable_on_bondi_keeps_k_and_sphcore_runs_it_bit_for_bit(tmp_p
     assert end["mass"] == pytest.approx(start["mass"], rel=1e-14)
     assert abs(end["energy"] / start["energy"] - 1.0) < ENTROPY_BONDI_ENERGY_DRIFT
 
-    if SPHCORE is None:
-        pytest.skip("sphcore is not built")
-    params = _export_gr(tmp_path, t_end, case="bondi", resolution=9, sets=sets, log_every=0,
-                        snapshot_interval=0.5 * t_end)
-    check(run_sphcore(params, threads=2))
-    final = state(tmp_path / "ic_final.hdf5")
-    for name, values in (("Coordinates", sim.particles.x),
-                         ("CanonicalMomentum", sim.particles.momentum),
-                         ("CanonicalEnergy", sim.particles.energy)):
-        assert np.array_equal(final[name], values), name
-    with h5py.File(tmp_path / "ic_final.hdf5", "r") as f:
-        assert f["Parameters"].attrs["energy_variable"] == b"entropy"
-        # Summed in another order (numpy's pairwise sums here).
-        np.testing.assert_allclose(f["RestartData"].attrs["AbsorbedTotals"][:2],
-                                   [sim.absorbed["mass"], sim.absorbed["energy"]], rtol=1e-13)
-    check(run_sphcore(with_entries(params, tmp_path / "b.nml", output_file="b_final.hdf5",
-                                   snapshot_prefix="b", t_end=0.5 * t_end)))
-    check(run_sphcore(with_entries(params, tmp_path / "c.nml", ic_file="b_final.hdf5",
-                                   output_file="c_final.hdf5", snapshot_prefix="c",
-                                   restart=True)))
-    assert_same_state(state(tmp_path / "c_final.hdf5"), final)
+    _sphcore_runs_bondi_as_python(tmp_path, sim, t_end, sets)
 
 
 def test_bondi_absorbs_within_the_step_and_sphcore_runs_it_bit_for_bit(tmp_path):
@@ -642,10 +650,7 @@ def test_bondi_absorbs_within_the_step_and_sphcore_runs_it_bit_for_bit(tmp_path)
     leaves within the steps gives the same bits on 1 and 2 threads and in any
     memory order, the totals with the absorbed close to round-off, sphcore gives
     Python's bits and the absorbed totals, and a restart continues bit for bit."""
-    import h5py
     from sphbench.ic_export import set_up
-    from test_sphcore import SPHCORE, run_sphcore
-    from test_sphcore_sr import assert_same_state, check, state, with_entries
     t_end = 1.0
     ic = set_up("bondi", 3, 9, {"t_end": t_end})
     assert ic.options.energy_variable == "energy"
@@ -672,26 +677,7 @@ def test_bondi_absorbs_within_the_step_and_sphcore_runs_it_bit_for_bit(tmp_path)
     assert end["mass"] == pytest.approx(start["mass"], rel=1e-14)
     assert end["energy"] == pytest.approx(start["energy"], rel=1e-13)
 
-    if SPHCORE is None:
-        pytest.skip("sphcore is not built")
-    params = _export_gr(tmp_path, t_end, case="bondi", resolution=9, log_every=0,
-                        snapshot_interval=0.5 * t_end)
-    check(run_sphcore(params, threads=2))
-    final = state(tmp_path / "ic_final.hdf5")
-    for name, values in (("Coordinates", sim.particles.x),
-                         ("CanonicalMomentum", sim.particles.momentum),
-                         ("CanonicalEnergy", sim.particles.energy)):
-        assert np.array_equal(final[name], values), name
-    with h5py.File(tmp_path / "ic_final.hdf5", "r") as f:
-        # Summed in another order (numpy's pairwise sums here).
-        np.testing.assert_allclose(f["RestartData"].attrs["AbsorbedTotals"][:2],
-                                   [sim.absorbed["mass"], sim.absorbed["energy"]], rtol=1e-13)
-    check(run_sphcore(with_entries(params, tmp_path / "b.nml", output_file="b_final.hdf5",
-                                   snapshot_prefix="b", t_end=0.5 * t_end)))
-    check(run_sphcore(with_entries(params, tmp_path / "c.nml", ic_file="b_final.hdf5",
-                                   output_file="c_final.hdf5", snapshot_prefix="c",
-                                   restart=True)))
-    assert_same_state(state(tmp_path / "c_final.hdf5"), final)
+    _sphcore_runs_bondi_as_python(tmp_path, sim, t_end, {})
 
 
 @pytest.mark.xfail(strict=True, raises=SphError, reason=(
