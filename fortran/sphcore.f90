@@ -1551,6 +1551,7 @@ contains
     real(dp) :: x3(3), s3(3), terms(8)
     integer :: a, k, left, removed, absorbed_in_step
     character(len=120) :: text
+    logical :: in_step
     allocate (inside(n))
     do a = 1, n
       x3 = 0.0_dp
@@ -1562,6 +1563,19 @@ contains
     if (distributed) then
       removed = global_sum_int(dom, removed)
       left = global_sum_int(dom, left)
+    end if
+    ! Gas with epsilon left within the step (sph_sr_step's absorb_after_drift):
+    ! the step must have absorbed these, over all ranks (particles may have
+    ! changed rank since).
+    in_step = .not. par%test_particles .and. par%energy_variable /= 'entropy'
+    if (in_step) then
+      absorbed_in_step = info%absorbed
+      if (distributed) absorbed_in_step = global_sum_int(dom, absorbed_in_step)
+      if (removed /= absorbed_in_step) then
+        write (text, '(a,i0,a,i0,a)') 'the step absorbed ', absorbed_in_step, &
+          ' particles but ', removed, ' lie inside the accretion radius'
+        call die(EXIT_RUN_FAILED, trim(text))
+      end if
     end if
     if (removed == 0) return
     if (left == 0) call die(EXIT_RUN_FAILED, 'every particle fell inside the accretion '// &
@@ -1590,15 +1604,7 @@ contains
     ! absorb_after_drift): the step evaluated the others without it and left
     ! it S and epsilon of the half step; the energy the gas next to it gave up
     ! to keep its entropy is in info (summed over the ranks).
-    if (.not. par%test_particles .and. par%energy_variable /= 'entropy') then
-      ! Over all ranks: particles may have changed rank since the step.
-      absorbed_in_step = info%absorbed
-      if (distributed) absorbed_in_step = global_sum_int(dom, absorbed_in_step)
-      if (removed /= absorbed_in_step) then
-        write (text, '(a,i0,a,i0,a)') 'the step absorbed ', absorbed_in_step, &
-          ' particles but ', removed, ' lie inside the accretion radius'
-        call die(EXIT_RUN_FAILED, trim(text))
-      end if
+    if (in_step) then
       absorbed(2) = absorbed(2) + info%energy_released
       if (distributed) dom%owned = n
       return
