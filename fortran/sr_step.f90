@@ -85,14 +85,12 @@ module sph_sr_step
     ! the state on entry; dN/dt of the force pass (entropy_rates).
     real(dp), allocatable :: entropy(:), theta_guess(:), density_rate(:)
     integer, allocatable :: failure(:)
-    ! The accretion radius within a step (absorb_after_drift): the baryon
-    ! numbers with the absorbed particles' zero, the frozen flags with theirs
-    ! set, and whether a particle's kernel reached an absorbed one (1) or not.
-    real(dp), allocatable :: nu(:), near_absorbed(:), eps_kept(:)
-    integer, allocatable :: excluded(:)
+    ! The accretion radius within a step: whether a particle's kernel reached
+    ! an absorbed one (1) or not, and epsilon recovered at fixed K.
+    real(dp), allocatable :: near_absorbed(:), eps_kept(:)
   end type sr_workspace_t
 
-  type(sr_workspace_t), save, target :: work
+  type(sr_workspace_t), save :: work
 
   !> What local_state needs of the metric at one point.
   type :: metric_point_t
@@ -199,6 +197,10 @@ contains
     type(particle_state_t) :: evaluated
     type(exact_sum_t) :: released(1)
     integer, allocatable :: absorbed(:)
+    ! With an accretion radius: the baryon numbers and frozen flags the
+    ! evaluation sees (absorb_after_drift), local to this step.
+    real(dp), allocatable, target :: nu(:)
+    integer, allocatable, target :: excluded(:)
     integer :: a, nd, axis
     logical :: general, entropy, accreting
 
@@ -281,10 +283,10 @@ contains
     ! particles inside are frozen and massless (absorb_after_drift).
     evaluated = s
     if (accreting) then
-      call absorb_after_drift(opt, s, momentum, energy, absorbed, info%absorbed)
+      call absorb_after_drift(opt, s, momentum, energy, nu, excluded, absorbed, info%absorbed)
       if (size(absorbed) > 0 .or. present(exchanger)) then
-        evaluated%mass => work%nu
-        evaluated%frozen => work%excluded
+        evaluated%mass => nu
+        evaluated%frozen => excluded
       end if
     end if
 
@@ -347,7 +349,7 @@ contains
 
   !> The accretion radius (GR gas): the particles that the drift took inside
   !> it leave the run here, at x_n+1, before the evaluation there.  For the
-  !> rest of the step they are frozen and massless (work%excluded, work%nu),
+  !> rest of the step they are frozen and massless (`excluded`, `nu`),
   !> so no pair term with them enters any sum: each of their former
   !> neighbours has had the first half kick of every pair with them, as they
   !> have, and gets no second one.  Their S_n+1/2 and epsilon_n+1/2 are left
@@ -358,10 +360,12 @@ contains
   !> next half kick).  Gas with epsilon as its energy variable only (see
   !> sr_advance).  `absorbed` lists them (halo copies too: their owners decide the same
   !> from the same drift), `count` this process's.
-  subroutine absorb_after_drift(opt, s, momentum, energy, absorbed, count)
+  subroutine absorb_after_drift(opt, s, momentum, energy, nu, excluded, absorbed, count)
     type(sph_options_t), intent(in) :: opt
     type(particle_state_t), intent(in) :: s
     real(dp), intent(inout) :: momentum(:, :), energy(:)
+    real(dp), allocatable, intent(out) :: nu(:)
+    integer, allocatable, intent(out) :: excluded(:)
     integer, allocatable, intent(out) :: absorbed(:)
     integer, intent(out) :: count
     type(metric_t) :: m
@@ -369,21 +373,21 @@ contains
     integer :: a, k, nd
     m = background_metric(opt)
     nd = opt%ndim
-    work%excluded(1:s%n) = s%frozen(1:s%n)
-    work%nu(1:s%n) = s%mass(1:s%n)
+    excluded = s%frozen(1:s%n)
+    nu = s%mass(1:s%n)
     do a = 1, s%n
       x3 = 0.0_dp
       x3(1:nd) = s%x(1:nd, a)
       if (s%frozen(a) == 0 .and. spheroidal_radius(m, x3) < opt%accretion_radius) &
-        work%excluded(a) = -1
+        excluded(a) = -1
     end do
-    absorbed = pack([(a, a=1, s%n)], work%excluded(1:s%n) == -1)
+    absorbed = pack([(a, a=1, s%n)], excluded == -1)
     count = 0
     do k = 1, size(absorbed)
       a = absorbed(k)
       if (a <= s%n - s%halo) count = count + 1
-      work%excluded(a) = 1
-      work%nu(a) = 0.0_dp
+      excluded(a) = 1
+      nu(a) = 0.0_dp
       momentum(1:nd, a) = work%s_half(1:nd, a)
       energy(a) = work%eps_half(a)
     end do
@@ -1306,8 +1310,7 @@ contains
                   work%n_half, work%lorentz, work%enthalpy, work%signal_speed, work%shear2, &
                   work%kappa, work%matrix, work%velocity_gradient, work%failure, &
                   work%divv_old, work%laplacian_u, work%sign_ratio, work%entropy, &
-                  work%theta_guess, work%density_rate, work%nu, work%near_absorbed, &
-                  work%eps_kept, work%excluded)
+                  work%theta_guess, work%density_rate, work%near_absorbed, work%eps_kept)
     end if
     allocate (work%s_half(ndim, n), work%v_half(ndim, n), work%hydro_acc(ndim, n), &
               work%metric_end(ndim, n), work%eps_half(n), work%u_half(n), &
@@ -1315,8 +1318,8 @@ contains
               work%signal_speed(n), work%shear2(n), work%kappa(n), &
               work%matrix(ndim*ndim, n), work%velocity_gradient(ndim*ndim, n), &
               work%failure(n), work%divv_old(n), work%laplacian_u(n), work%sign_ratio(n), &
-              work%entropy(n), work%theta_guess(n), work%density_rate(n), work%nu(n), &
-              work%near_absorbed(n), work%eps_kept(n), work%excluded(n), stat=alloc_stat)
+              work%entropy(n), work%theta_guess(n), work%density_rate(n), &
+              work%near_absorbed(n), work%eps_kept(n), stat=alloc_stat)
     if (alloc_stat /= 0) then
       call set_error(status, message, SPH_ERR_MEMORY, 'cannot allocate the SR step workspace')
       return
